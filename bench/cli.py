@@ -9,6 +9,7 @@ import pkgutil
 import sys
 
 import bench.commands
+from bench.errors import expected_errors
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,27 +20,6 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         importlib.import_module(f"bench.commands.{mod.name}").register(sub)
     return parser
-
-
-def expected_errors() -> tuple[type[BaseException], ...]:
-    from bench.io import OutputError
-    from bench.loaders.base import DataError
-    from ngel.config import ConfigError
-
-    from ngel.mapping.manager import MapMemoryError
-    from ngel.tracking.orbslam3 import OrbSlam3Error
-    from ngel.tracking.vocab import VocabError
-    from ngel.tracking.worker import TrackerCrashed
-
-    errs: list[type[BaseException]] = [DataError, ConfigError, OutputError, FileNotFoundError, MapMemoryError,
-                                       OrbSlam3Error, VocabError, TrackerCrashed]
-    try:
-        from bench.errors import BenchError
-
-        errs.append(BenchError)
-    except ImportError:
-        pass
-    return tuple(errs)
 
 
 def main(argv: list[str] | None = None) -> int:

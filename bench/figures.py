@@ -19,7 +19,6 @@ its object API with the Agg canvas (no pyplot state).
 """
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass, field
 from io import BytesIO
@@ -29,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from bench import io
+from bench import runfolder as rf
 from bench.errors import BenchError
 from bench.eval.evaluate import find_gt_mesh, read_config, read_gt_to_est
 
@@ -248,19 +248,15 @@ class MemoryCurve:
 
 def read_memory(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``memory.csv`` -> (kf_index, map MB, n_submaps)."""
-    p = _need(_run_dir(run_dir) / "memory.csv", "lms-memory")
-    with open(p, newline="") as f:
-        rows = list(csv.DictReader(f))
-    need = ("kf_index", "map_bytes", "n_submaps")
-    if not rows:
+    p = _need(_run_dir(run_dir) / rf.MEMORY, "lms-memory")
+    m = rf.read_memory(p)
+    if not len(m.kf_index):
         raise BenchError(f"{p}: no rows (the run integrated no keyframe, or had no mapper)")
-    missing = [k for k in need if k not in rows[0]]
-    if missing:
-        raise BenchError(f"{p}: missing column(s) {', '.join(missing)}")
-    try:
-        arr = np.array([[float(r[k]) for k in need] for r in rows])
-    except (TypeError, ValueError):
-        raise BenchError(f"{p}: non-numeric value") from None
+    if m.n_submaps is None:
+        raise BenchError(f"{p}: missing column(s) n_submaps")
+    arr = np.stack([m.kf_index, m.map_bytes, m.n_submaps], axis=1)
+    if np.isnan(arr).any():
+        raise BenchError(f"{p}: non-numeric value")
     return arr[:, 0], arr[:, 1] / 1e6, arr[:, 2]
 
 
@@ -438,10 +434,8 @@ def raycast_mesh(v: np.ndarray, f: np.ndarray, c: np.ndarray | None, c2w: np.nda
 
 def _traj_up(run: Path) -> np.ndarray | None:
     """World up direction: the mean camera up (-y, OpenCV axes) over ``traj_est.tum``, None without it."""
-    from bench.eval.trajectory import read_tum
-
     try:
-        a = read_tum(run / "traj_est.tum")
+        a = rf.read_tum(run / rf.TRAJ_EST)
     except (OSError, BenchError):
         return None
     if len(a) == 0:
@@ -456,7 +450,7 @@ def _traj_up(run: Path) -> np.ndarray | None:
 def mesh_figure(run_dir: str | Path, out: str | Path | None = None) -> FigureResult:
     """Reconstructed vs reference mesh from two cameras (see module docstring)."""
     run = _run_dir(run_dir)
-    v, f, c = _read_ply_mesh(_need(run / "mesh.ply", "mesh"))
+    v, f, c = _read_ply_mesh(_need(run / rf.MESH, "mesh"))
     meshes = [("reconstruction (mesh.ply)", v, f, c)]
     gp = find_gt_mesh(run, read_config(run), {})
     if gp is not None:

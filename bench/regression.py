@@ -18,7 +18,6 @@ Each case runs in-process into ``results/regression/<name>``.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import traceback
@@ -153,24 +152,11 @@ def load_cases(path: str | Path = DEFAULT_CONFIG) -> list[Case]:
     return cases
 
 
-def run_argv(spec: dict) -> list[str]:
-    """A case's ``run`` mapping as a ``bench run`` command line (``{shared_data}`` in a string value is
-    replaced by :func:`shared_data_dir`)."""
-    argv: list[str] = []
-    for k, v in spec.items():
-        if isinstance(v, str):
-            v = v.replace("{shared_data}", str(shared_data_dir()))
-        flag = "--" + k.replace("_", "-")
-        if isinstance(v, bool):
-            argv += [flag] if v else []
-        elif isinstance(v, (list, tuple)):
-            for x in v:
-                argv += [flag, str(x)]
-        elif isinstance(v, dict) and k == "set":
-            argv += [a for kk, x in v.items() for a in (flag, f"{kk}={x if isinstance(x, str) else json.dumps(x)}")]
-        else:
-            argv += [flag, str(v)]
-    return argv
+def run_options(spec: dict) -> dict:
+    """A case's ``run`` mapping with ``{shared_data}`` in a string value replaced by
+    :func:`shared_data_dir` (options of :func:`bench.runspec.run_config`)."""
+    return {k: v.replace("{shared_data}", str(shared_data_dir())) if isinstance(v, str) else v
+            for k, v in spec.items()}
 
 
 # ----------------------------------------------------------------------------- checking
@@ -210,14 +196,15 @@ def skip_reason(case: Case) -> str:
 def run_case(case: Case, out_root: str | Path = DEFAULT_OUT, quiet: bool = True) -> CaseResult:
     """Run one case into ``out_root/<name>`` and check its metrics (in-process, via bench.runner.run)."""
     from bench import runner
-    from bench.sweep import config_from_run_argv, one_line_error
+    from bench.runspec import run_config
+    from bench.sweep import one_line_error
 
     reason = skip_reason(case)
     if reason:
         return CaseResult(case.name, "skip", reason=reason)
     out = Path(out_root) / case.name
     try:
-        cfg = config_from_run_argv(run_argv(case.run))
+        cfg = run_config(run_options(case.run))
         res = runner.run(cfg, out, quiet=quiet, resample=not case.run.get("no_resample", False))
     except Exception as e:  # noqa: BLE001 - reported as the case's error, the other cases still run
         from bench import io

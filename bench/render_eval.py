@@ -4,7 +4,7 @@ For each protocol (``random100``: 100 frames drawn with a fixed seed, the paper'
 ``every5``: every 5th replayed frame, the common one) and each pose source (``gt``: the reference
 pose mapped into the map's world frame by the rigid transform that makes the first frame's
 reference pose equal its estimate; ``est``: the tracker's final estimate), writes ``renders/<protocol>/<pose>/``
-``%06d.rgb.png`` (8-bit), ``%06d.depth.png`` (16-bit, metres x 5000), ``%06d.unc.npy`` (sigma^2),
+``%06d.rgb.png`` (8-bit), ``%06d.depth.png`` (16-bit, metres x ``runfolder.DEPTH_PNG_SCALE``), ``%06d.unc.npy`` (sigma^2),
 ``%06d.submap.png`` (chosen sub-map, when fused) and the reference images once in
 ``renders/gt_frames/``. Also writes the mesh (``mesh.ply``). With a GT tracker the two pose
 sources coincide and the ``est`` folder is not rendered twice (it is written as a copy).
@@ -17,49 +17,28 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import io
+from bench import runfolder as rf
 from ngel.config import RunConfig
 from ngel.geometry import se3
 
-DEPTH_PNG_SCALE = 5000.0
 
-
-def _depth_png(d: np.ndarray) -> np.ndarray:
-    return np.clip(np.round(np.nan_to_num(d) * DEPTH_PNG_SCALE), 0, 65535).astype(np.uint16)
-
-
-def _rgb8(rgb: np.ndarray) -> np.ndarray:
-    return np.clip(np.round(rgb * 255.0), 0, 255).astype(np.uint8)
-
-
-def write_mesh_ply(path: Path, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None) -> Path:
-    """Binary little-endian PLY (float32 xyz [m], uint8 rgb, int32 triangle indices), atomically."""
-    v = np.asarray(vertices, dtype="<f4")
-    f = np.asarray(faces, dtype="<i4")
-    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
-    head = ["ply", "format binary_little_endian 1.0", f"element vertex {len(v)}",
-            "property float x", "property float y", "property float z"]
-    if colors is not None:
-        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-        head += ["property uchar red", "property uchar green", "property uchar blue"]
-    head += [f"element face {len(f)}", "property list uchar int vertex_indices", "end_header"]
-    vert = np.zeros(len(v), dtype=fields)
-    vert["x"], vert["y"], vert["z"] = v[:, 0], v[:, 1], v[:, 2]
-    if colors is not None:
-        c = _rgb8(np.asarray(colors, dtype=np.float64))
-        vert["red"], vert["green"], vert["blue"] = c[:, 0], c[:, 1], c[:, 2]
-    face = np.zeros(len(f), dtype=[("n", "u1"), ("i", "<i4", (3,))])
-    face["n"] = 3
-    face["i"] = f
-    data = ("\n".join(head) + "\n").encode() + vert.tobytes() + face.tobytes()
-    return io.write_bytes(path, data)
+def select_eval_frames(positions: list[int], n_random: int, every: int, seed: int) -> dict[str, list[int]]:
+    """Evaluation frames (sequence positions): ``random100`` = n_random drawn without replacement
+    with a fixed seed (paper protocol), ``every5`` = every ``every``-th replayed frame. A protocol
+    set to 0 (``n_random: 0`` or ``every: 0``) is left out."""
+    rng = np.random.default_rng(seed)
+    k = min(n_random, len(positions))
+    sets: dict[str, list[int]] = {}
+    if k > 0:
+        sets[f"random{n_random}"] = sorted(int(x) for x in rng.choice(np.asarray(positions), size=k, replace=False))
+    if every > 0:
+        sets[f"every{every}"] = sorted(positions[::every])
+    return sets
 
 
 def render_and_save(cfg: RunConfig, seq, mapper, out: Path, positions: list[int],
                     final_traj: list[tuple[float, np.ndarray]], log: logging.Logger, quiet: bool) -> None:
     from tqdm import tqdm
-
-    from bench.runner import select_eval_frames
 
     e = cfg.eval
     sets = select_eval_frames(positions, e.n_random, e.every, e.seed)
@@ -78,19 +57,19 @@ def render_and_save(cfg: RunConfig, seq, mapper, out: Path, positions: list[int]
                 gt_to_est = T_est @ se3.inv(f.gt_pose)
                 break
     same = cfg.tracker.kind == "gt"
-    gt_dir = out / "renders" / "gt_frames"
+    gt_dir = out / rf.RENDERS / rf.GT_FRAMES
     done_gt: set[int] = set()
     rendered: dict[tuple[str, int], Path] = {}
     n_total = sum(len(v) for v in sets.values()) * (1 if same else 2)
     bar = tqdm(total=n_total, desc="render", unit="view", disable=quiet, leave=False)
     for proto, frames in sets.items():
-        pdir = out / "renders" / proto
-        io.write_text(pdir / "frames.txt", "".join(f"{p}\n" for p in frames))
+        pdir = out / rf.RENDERS / proto
+        rf.write_text(pdir / rf.FRAMES_TXT, "".join(f"{p}\n" for p in frames))
         for p in frames:
             f = seq.load(p)
             if p not in done_gt:
-                io.write_image(gt_dir / f"{p:06d}.rgb.png", f.rgb)
-                io.write_image(gt_dir / f"{p:06d}.depth.png", _depth_png(f.depth))
+                rf.write_image(gt_dir / rf.render_name(p, ".rgb.png"), f.rgb)
+                rf.write_image(gt_dir / rf.render_name(p, ".depth.png"), rf.depth_png(f.depth))
                 done_gt.add(p)
             poses = {}
             if f.gt_pose is not None:
@@ -102,28 +81,28 @@ def render_and_save(cfg: RunConfig, seq, mapper, out: Path, positions: list[int]
                 odir = pdir / src_name
                 key = (src_name if not same else "gt", p)
                 if key in rendered and rendered[key] != odir:
-                    for suf in (".rgb.png", ".depth.png", ".unc.npy", ".submap.png"):
-                        s = rendered[key] / f"{p:06d}{suf}"
+                    for suf in rf.RENDER_SUFFIXES:
+                        s = rendered[key] / rf.render_name(p, suf)
                         if s.exists():
                             odir.mkdir(parents=True, exist_ok=True)
                             shutil.copyfile(s, odir / s.name)
                     continue
                 r = mapper.render(T, f.intrinsics)
-                io.write_image(odir / f"{p:06d}.rgb.png", _rgb8(r.rgb))
-                io.write_image(odir / f"{p:06d}.depth.png", _depth_png(r.depth))
-                io.write_npy(odir / f"{p:06d}.unc.npy", r.uncertainty.astype(np.float32))
+                rf.write_image(odir / rf.render_name(p, ".rgb.png"), rf.rgb8(r.rgb))
+                rf.write_image(odir / rf.render_name(p, ".depth.png"), rf.depth_png(r.depth))
+                rf.write_npy(odir / rf.render_name(p, ".unc.npy"), r.uncertainty.astype(np.float32))
                 if r.submap_index is not None:
-                    io.write_image(odir / f"{p:06d}.submap.png", (r.submap_index.astype(np.int32) + 1).astype(np.uint16))
+                    rf.write_image(odir / rf.render_name(p, ".submap.png"), (r.submap_index.astype(np.int32) + 1).astype(np.uint16))
                 rendered[key] = odir
                 bar.update(1)
     bar.close()
     mesh = mapper.extract_mesh()
     if mesh is not None and len(mesh.faces):
-        write_mesh_ply(out / "mesh.ply", mesh.vertices, mesh.faces, mesh.colors)
+        rf.write_mesh_ply(out / rf.MESH, mesh.vertices, mesh.faces, mesh.colors)
     gt_mesh = seq.gt_mesh()
     if gt_mesh is not None:
-        io.write_text(out / "gt_mesh.txt", str(Path(gt_mesh).resolve()) + "\n")
-        io.write_json(out / "gt_to_est.json", {"T": gt_to_est.tolist()})
+        rf.write_text(out / rf.GT_MESH_REF, str(Path(gt_mesh).resolve()) + "\n")
+        rf.write_json(out / rf.GT_TO_EST, {"T": gt_to_est.tolist()})
     log.info(f"rendered {len(rendered)} views for {list(sets)}")
 
 
@@ -134,7 +113,7 @@ class LoopSnapshots:
     ``gt/`` images."""
 
     def __init__(self, out: Path, seq, mapper) -> None:
-        self.out, self.seq, self.mapper = out / "renders" / "loop", seq, mapper
+        self.out, self.seq, self.mapper = out / rf.RENDERS / rf.LOOP_RENDERS, seq, mapper
 
     def __call__(self, stage: str, update) -> None:
         if not update.poses:
@@ -143,8 +122,8 @@ class LoopSnapshots:
         d = self.out / f"{update.frame_index:06d}"
         f = self.seq.load(kf)
         if stage == "before":
-            io.write_image(d / "gt" / f"{kf:06d}.rgb.png", f.rgb)
-            io.write_image(d / "gt" / f"{kf:06d}.depth.png", _depth_png(f.depth))
+            rf.write_image(d / "gt" / rf.render_name(kf, ".rgb.png"), f.rgb)
+            rf.write_image(d / "gt" / rf.render_name(kf, ".depth.png"), rf.depth_png(f.depth))
         r = self.mapper.render(update.poses[kf], f.intrinsics)
-        io.write_image(d / stage / f"{kf:06d}.rgb.png", _rgb8(r.rgb))
-        io.write_image(d / stage / f"{kf:06d}.depth.png", _depth_png(r.depth))
+        rf.write_image(d / stage / rf.render_name(kf, ".rgb.png"), rf.rgb8(r.rgb))
+        rf.write_image(d / stage / rf.render_name(kf, ".depth.png"), rf.depth_png(r.depth))

@@ -22,7 +22,7 @@ from typing import Callable, Iterable, Protocol
 
 import numpy as np
 
-LATENCY_HEADER = "frame,scheduled_s,start_s,end_s,state,keyframe,dropped"
+from bench.runfolder import LATENCY_HEADER  # noqa: F401 - the latency.csv header (run-folder contract)
 
 
 class Clock(Protocol):

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from bench import io
+from bench import runfolder as rf
 from bench.errors import BenchError
 
 
@@ -33,17 +34,7 @@ def _img_tag(b64: str, alt: str) -> str:
 
 
 def _load(run_dir: Path) -> dict[str, Any]:
-    vals: dict[str, Any] = {}
-    for name in ("metrics.json", "eval.json"):
-        p = run_dir / name
-        if p.is_file():
-            try:
-                d = json.loads(p.read_text())
-            except ValueError:
-                continue
-            if isinstance(d, dict):
-                vals.update({k: v for k, v in d.items() if v is not None or k not in vals})
-    return vals
+    return rf.read_metrics(run_dir)
 
 
 def _metrics_table(vals: dict[str, Any]) -> str:
@@ -69,7 +60,7 @@ def _metrics_table(vals: dict[str, Any]) -> str:
 def _trajectory(run_dir: Path) -> str | None:
     from bench.eval import trajectory as tr
 
-    gt, est = run_dir / "traj_gt.tum", run_dir / "traj_est.tum"
+    gt, est = run_dir / rf.TRAJ_GT, run_dir / rf.TRAJ_EST
     if not (gt.is_file() and est.is_file()):
         return None
     try:
@@ -146,23 +137,21 @@ def _memory(run_dir: Path) -> str | None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import pandas as pd
 
-    p = run_dir / "memory.csv"
+    p = run_dir / rf.MEMORY
     if not p.is_file():
         return None
     try:
-        df = pd.read_csv(p)
-        x = pd.to_numeric(df["kf_index"], errors="coerce").to_numpy(float)
-        y = pd.to_numeric(df["map_bytes"], errors="coerce").to_numpy(float) / 1e6
+        mem = rf.read_memory(p)
     except Exception as e:  # malformed CSV: say so in the page
-        return f"<p>memory.csv unreadable: {html.escape(str(e))}</p>"
+        return f"<p>{rf.MEMORY} unreadable: {html.escape(str(e))}</p>"
+    x, y = mem.kf_index, mem.map_bytes / 1e6
     fig, ax = plt.subplots(figsize=(6, 3.2))
     ax.plot(x, y, "-o", ms=2)
     ax.set_xlabel("keyframe index"); ax.set_ylabel("map [MB]"); ax.grid(alpha=0.3)
-    if "n_submaps" in df.columns:
+    if mem.n_submaps is not None:
         ax2 = ax.twinx()
-        ax2.step(x, pd.to_numeric(df["n_submaps"], errors="coerce"), color="tab:orange", where="post")
+        ax2.step(x, mem.n_submaps, color="tab:orange", where="post")
         ax2.set_ylabel("sub-maps", color="tab:orange")
     return _img_tag(_png_b64(fig), "memory")
 

@@ -1,9 +1,9 @@
 """(config, scene, ablations) -> run folder.
 
-Writes, atomically or as flushed append-only logs: ``config.yaml``, ``run.log``, ``latency.csv``,
-``latency_kf.csv``, ``traj_online.tum`` (pose as estimated when each frame was tracked),
-``traj_est.tum`` (the tracker's final trajectory), ``traj_kf_est.tum``, ``traj_gt.tum``,
-``memory.csv``, ``renders/...``, ``mesh.ply`` and ``metrics.json``. Evaluators read only this folder.
+Writes the files of the run-folder contract (:mod:`bench.runfolder`: names, headers, encodings,
+the summary record ``metrics.json`` written last with its ``status``). Evaluators read only the folder.
+A run is a sequence of named stages (:func:`run`): prepare the folder, seed, plan the replay,
+build (or restore) the components, replay, write the trajectories, summarise, evaluate.
 """
 from __future__ import annotations
 
@@ -17,17 +17,18 @@ from typing import Any
 
 import numpy as np
 
-from bench import io
+from bench import runfolder as rf
 from bench.errors import BenchError
 from bench.loaders.base import BadFrameError
-from bench.replay import LATENCY_HEADER, FrameOutcome, FrameTiming, Replay
+from bench.render_eval import select_eval_frames  # noqa: F401 - re-exported (was defined here)
+from bench.replay import FrameOutcome, FrameTiming, Replay
 from ngel.config import RunConfig, dump_yaml
 from ngel.geometry import se3
-from ngel.types import Frame, TrackingState
+from ngel.types import Frame
 
 REPO = Path(__file__).resolve().parent.parent
-KF_HEADER = "kf_id,arrival_s,tracked_s,integrated_s,iters,loss_first,loss_last,loss_settled_iter"
-DEPTH_PNG_SCALE = 5000.0  # renders/*.depth.png: metres = value / 5000
+KF_HEADER = rf.KF_HEADER
+DEPTH_PNG_SCALE = rf.DEPTH_PNG_SCALE
 
 
 @dataclass
@@ -41,7 +42,7 @@ def _logger(run_dir: Path, quiet: bool) -> logging.Logger:
     log.handlers.clear()
     log.setLevel(logging.INFO)
     log.propagate = False
-    fh = logging.FileHandler(run_dir / "run.log")
+    fh = logging.FileHandler(run_dir / rf.RUN_LOG)
     fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
     log.addHandler(fh)
     if not quiet:
@@ -74,7 +75,7 @@ def build_tracker(cfg: RunConfig, intrinsics, run_dir: Path, fps: float = 10.0):
         from ngel.tracking.orbslam3 import make_tracker
 
         vocab = resolve_vocab(t.orb.vocab)
-        return make_tracker(vocab, intrinsics, t.orb, log_path=run_dir / "orbslam3.log",
+        return make_tracker(vocab, intrinsics, t.orb, log_path=run_dir / rf.ORB_LOG,
                             depth_scale=1.0, work_dir=run_dir, fps=fps)
     raise BenchError(f"unknown tracker '{t.kind}' (gt, drift, orb)")
 
@@ -92,24 +93,6 @@ def build_mapper(cfg: RunConfig):
 
         return SubmapManager(m, device=cfg.device, seed=cfg.seed)
     raise BenchError(f"unknown mapper '{m.kind}' (none, octree, ngel)")
-
-
-def select_eval_frames(positions: list[int], n_random: int, every: int, seed: int) -> dict[str, list[int]]:
-    """Evaluation frames (sequence positions): ``random100`` = n_random drawn without replacement
-    with a fixed seed (paper protocol), ``every5`` = every ``every``-th replayed frame. A protocol
-    set to 0 (``n_random: 0`` or ``every: 0``) is left out."""
-    rng = np.random.default_rng(seed)
-    k = min(n_random, len(positions))
-    sets: dict[str, list[int]] = {}
-    if k > 0:
-        sets[f"random{n_random}"] = sorted(int(x) for x in rng.choice(np.asarray(positions), size=k, replace=False))
-    if every > 0:
-        sets[f"every{every}"] = sorted(positions[::every])
-    return sets
-
-
-def _write_tum(path: Path, traj: list[tuple[float, np.ndarray]]) -> None:
-    io.write_text(path, "".join(se3.pose_to_tum(t, T) + "\n" for t, T in traj))
 
 
 def _settled_iter(losses: list[float]) -> int:
@@ -139,10 +122,10 @@ class _RunState:
         self.sched: dict[int, float] = {}
         self.tracked_at: dict[int, float] = {}
         self.kf_ids: list[int] = []
-        self.kf_log = io.AppendLog(run_dir / "latency_kf.csv", KF_HEADER)
-        self.lat_log = io.AppendLog(run_dir / "latency.csv", LATENCY_HEADER)
-        self.online = io.AppendLog(run_dir / "traj_online.tum")
-        self.mem_log = io.AppendLog(run_dir / "memory.csv", "kf_index,map_bytes,n_submaps")
+        self.kf_log = rf.AppendLog(run_dir / rf.LATENCY_KF, rf.KF_HEADER)
+        self.lat_log = rf.AppendLog(run_dir / rf.LATENCY, rf.LATENCY_HEADER)
+        self.online = rf.AppendLog(run_dir / rf.TRAJ_ONLINE)
+        self.mem_log = rf.AppendLog(run_dir / rf.MEMORY, rf.MEMORY_HEADER)
         self.n_lost = 0
         self.n_skipped = 0
         self.n_mapped = 0
@@ -162,8 +145,8 @@ class _RunState:
             f.close()
 
 
-CKPT = "checkpoint.pt"
-APPEND_LOGS = ("latency.csv", "latency_kf.csv", "traj_online.tum", "memory.csv")
+CKPT = rf.CHECKPOINT
+APPEND_LOGS = rf.APPEND_LOGS
 
 
 def _save_checkpoint(out: Path, k: int, t_sim: float, tracker, mapper, st: "_RunState", resample: bool) -> None:
@@ -184,7 +167,7 @@ def _save_checkpoint(out: Path, k: int, t_sim: float, tracker, mapper, st: "_Run
     }
     buf = __import__("io").BytesIO()
     torch.save(state, buf)
-    io.write_bytes(out / CKPT, buf.getvalue())
+    rf.write_bytes(out / CKPT, buf.getvalue())
 
 
 def _load_checkpoint(out: Path) -> dict:
@@ -206,32 +189,34 @@ def resume(run_dir: Path, quiet: bool = False) -> RunResult:
     from ngel.config import load_config
 
     run_dir = Path(run_dir)
-    if (run_dir / "metrics.json").is_file():
-        raise BenchError(f"{run_dir}: run already finished (metrics.json exists)")
-    cfg = load_config(run_dir / "config.yaml")
+    if rf.is_finished_run(run_dir):
+        raise BenchError(f"{run_dir}: run already finished ({rf.SUMMARY} says {rf.FINISHED})")
+    cfg = load_config(run_dir / rf.CONFIG)
     ck = _load_checkpoint(run_dir)
     return run(cfg, run_dir, quiet=quiet, resample=ck["resample"], _ckpt=ck)
 
 
-def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _ckpt: dict | None = None) -> RunResult:
-    from bench.loaders import open_sequence
-    from ngel.slam import MapEvent, Slam
-
-    out = Path(out)
+def _prepare_folder(cfg: RunConfig, out: Path, ckpt: dict | None, quiet: bool) -> logging.Logger:
+    """Stage 1: a fresh folder (stale logs and records removed, ``config.yaml`` written) or, when
+    resuming, the append-only logs cut back to the checkpoint."""
     out.mkdir(parents=True, exist_ok=True)
-    if _ckpt is None:
-        for stale in APPEND_LOGS + ("metrics.json", "eval.json", CKPT):
+    if ckpt is None:
+        for stale in APPEND_LOGS + (rf.SUMMARY, rf.EVALUATION, CKPT):
             (out / stale).unlink(missing_ok=True)
-        (out / "run.log").write_text("")
+        (out / rf.RUN_LOG).write_text("")
     else:
-        for name, size in _ckpt["logs"].items():  # drop rows written after the checkpoint
+        (out / rf.SUMMARY).unlink(missing_ok=True)  # a failed attempt's record: the folder runs again
+        for name, size in ckpt["logs"].items():  # drop rows written after the checkpoint
             with open(out / name, "r+b") as f:
                 f.truncate(size)
     log = _logger(out, quiet)
-    if _ckpt is None:
-        io.write_text(out / "config.yaml", dump_yaml(cfg))
-    t_wall0 = time.perf_counter()
+    if ckpt is None:
+        rf.write_config(out, dump_yaml(cfg))
+    return log
 
+
+def _seed_everything(cfg: RunConfig) -> None:
+    """Stage 2: seeds, thread count and denormal handling of the mapping process."""
     import torch
 
     torch.manual_seed(cfg.seed)
@@ -239,6 +224,19 @@ def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)
     torch.set_flush_denormal(True)
+
+
+@dataclass
+class _ReplayPlan:
+    seq: Any
+    replay: Replay
+    plan: list[tuple[int, float]]  # (sequence position, scheduled simulated time [s])
+    fps: float
+
+
+def _plan_replay(cfg: RunConfig, resample: bool, log: logging.Logger) -> _ReplayPlan:
+    """Stage 3: open the sequence, choose the replayed positions and their release times."""
+    from bench.loaders import open_sequence
 
     dcfg = cfg.dataset
     if dcfg.kind == "synthetic":
@@ -261,34 +259,44 @@ def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _
     plan = [(positions_all[i], s) for i, s in replay.plan]
     log.info(f"sequence {seq.kind} {seq.path}: {n_total} frames, replaying {len(plan)} "
              f"({cfg.replay.mode}, {cfg.replay.rate_hz} Hz, resample={resample})")
-
-    st = _RunState(out)
-    k0, t_sim0 = 0, 0.0
     dts = np.diff([seq.timestamp(p) for p, _ in plan])
     fps = float(1.0 / np.median(dts)) if len(dts) and np.median(dts) > 0 else cfg.replay.rate_hz
-    if _ckpt is not None:
-        import pickle
+    return _ReplayPlan(seq, replay, plan, fps)
 
-        k0, t_sim0 = _ckpt["k"], _ckpt["t_sim"]
-        mapper = _ckpt["mapper"]
-        st.restore(_ckpt["run_state"])
-        torch.set_rng_state(_ckpt["rng"][0])
-        np.random.set_state(_ckpt["rng"][1])
-        if _ckpt["tracker"] is not None:
-            tracker = pickle.loads(_ckpt["tracker"])
-            log.warning(f"resuming after replayed frame {k0} of {len(plan)} from {out / CKPT}")
-        else:
-            tracker = build_tracker(cfg, seq.intrinsics, out, fps)
-            log.warning(f"resuming after replayed frame {k0} of {len(plan)}: the tracker's state cannot be "
-                        f"saved, re-tracking {k0} frames first (their keyframes are not re-mapped)")
-            for pos, _ in plan[:k0]:
-                try:
-                    tracker.track(seq.load(pos))
-                except BadFrameError:
-                    pass
+
+def _build_components(cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState, ckpt: dict | None,
+                      log: logging.Logger) -> tuple[Any, Any, int, float]:
+    """Stage 4: tracker and mapper, new or restored from a checkpoint -> (tracker, mapper, k0, t_sim0)
+    where ``k0`` is the number of plan entries already done."""
+    seq, plan = rp.seq, rp.plan
+    if ckpt is None:
+        return build_tracker(cfg, seq.intrinsics, out, rp.fps), build_mapper(cfg), 0, 0.0
+    import pickle
+
+    import torch
+
+    k0, t_sim0 = ckpt["k"], ckpt["t_sim"]
+    mapper = ckpt["mapper"]
+    st.restore(ckpt["run_state"])
+    torch.set_rng_state(ckpt["rng"][0])
+    np.random.set_state(ckpt["rng"][1])
+    if ckpt["tracker"] is not None:
+        tracker = pickle.loads(ckpt["tracker"])
+        log.warning(f"resuming after replayed frame {k0} of {len(plan)} from {out / CKPT}")
     else:
-        tracker = build_tracker(cfg, seq.intrinsics, out, fps)
-        mapper = build_mapper(cfg)
+        tracker = build_tracker(cfg, seq.intrinsics, out, rp.fps)
+        log.warning(f"resuming after replayed frame {k0} of {len(plan)}: the tracker's state cannot be "
+                    f"saved, re-tracking {k0} frames first (their keyframes are not re-mapped)")
+        for pos, _ in plan[:k0]:
+            try:
+                tracker.track(seq.load(pos))
+            except BadFrameError:
+                pass
+    return tracker, mapper, k0, t_sim0
+
+
+def _wire_mapper(cfg: RunConfig, mapper, out: Path, seq) -> None:
+    """Stage 4b: the harness's hooks on the mapper (memory cap, loop-closure snapshots)."""
     if mapper is not None and hasattr(mapper, "memory_cap_bytes"):
         mapper.memory_cap_bytes = memory_cap_bytes(cfg)
     if mapper is not None and hasattr(mapper, "loop_hook"):
@@ -296,7 +304,38 @@ def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _
 
         mapper.loop_hook = LoopSnapshots(out, seq, mapper)
 
-    def on_map_event(ev: MapEvent) -> None:
+
+def _blackout(cfg: RunConfig, log: logging.Logger) -> tuple[int, int]:
+    """``replay.blackout`` as [first, end) frame positions ((0, 0) = none)."""
+    bo = cfg.replay.blackout
+    if bo and (len(bo) != 2 or bo[0] >= bo[1]):
+        raise BenchError(f"replay.blackout must be [first, end) with first < end, got {bo}")
+    if bo:
+        log.warning(f"scripted blackout: frames {bo[0]}..{bo[1] - 1} are delivered black with zero depth")
+    return (bo[0], bo[1]) if bo else (0, 0)
+
+
+class _Replayer:
+    """Stage 5: the replay loop's callbacks (frame loading, tracking, map events, timings, checkpoints)."""
+
+    def __init__(self, cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState, tracker, mapper,
+                 log: logging.Logger, resample: bool, k0: int, quiet: bool) -> None:
+        from ngel.slam import Slam
+
+        self.cfg, self.rp, self.out, self.st, self.log = cfg, rp, out, st, log
+        self.tracker, self.mapper, self.resample = tracker, mapper, resample
+        self.slam = Slam(tracker, mapper, threaded=cfg.replay.mode == "realtime", now=lambda: rp.replay.sim.now(),
+                         on_map_event=self.on_map_event)
+        self.sched_of = {p: s for p, s in rp.plan}
+        self.blackout = _blackout(cfg, log)
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=len(rp.plan), initial=k0, desc="replay", unit="frame", disable=quiet, leave=False)
+        self.ck_every = cfg.checkpoint_every if cfg.replay.mode == "lockstep" else 0
+        self.n_done, self.kf_at_ckpt = k0, len(st.kf_ids)
+
+    def on_map_event(self, ev) -> None:
+        st = self.st
         if ev.kind == "keyframe":
             s = ev.stats
             losses = s.get("losses", [])
@@ -307,37 +346,36 @@ def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _
                             f"{st.tracked_at.get(ev.kf_id, float('nan')):.6f},{integrated:.6f},"
                             f"{s.get('iters', len(losses))},{s.get('loss_first', float('nan'))},"
                             f"{s.get('loss_last', float('nan'))},{k}")
-            if mapper is not None:
+            if self.mapper is not None:
                 st.n_mapped += 1
-                st.mem_log.write(f"{st.n_mapped},{mapper.memory_bytes()},{mapper.stats().get('n_submaps', 1)}")
+                st.mem_log.write(f"{st.n_mapped},{self.mapper.memory_bytes()},"
+                                 f"{self.mapper.stats().get('n_submaps', 1)}")
         else:
             st.loop_events.append({"frame": ev.kf_id, "start_s": ev.start, "end_s": ev.end, **{
                 k: v for k, v in ev.stats.items() if isinstance(v, (int, float, str))}})
-            log.info(f"pose update at frame {ev.kf_id}: {ev.stats}")
+            self.log.info(f"pose update at frame {ev.kf_id}: {ev.stats}")
 
-    slam = Slam(tracker, mapper, threaded=cfg.replay.mode == "realtime", now=lambda: replay.sim.now(),
-                on_map_event=on_map_event)
-
-    def load(pos: int) -> Frame | BadFrameError:
+    def load(self, pos: int) -> Frame | BadFrameError:
         try:
-            return seq.load(pos)
+            return self.rp.seq.load(pos)
         except BadFrameError as e:
             return e
 
-    def consume(frame: Frame | BadFrameError) -> FrameOutcome:
+    def consume(self, frame: Frame | BadFrameError) -> FrameOutcome:
+        st = self.st
         if isinstance(frame, BadFrameError):
-            if dcfg.on_bad_frame == "error":
+            if self.cfg.dataset.on_bad_frame == "error":
                 raise BenchError(str(frame)) from None
-            log.warning(f"skipping frame {frame.index}: {frame}")
+            self.log.warning(f"skipping frame {frame.index}: {frame}")
             st.n_skipped += 1
             return FrameOutcome("skipped", False)
         pos = frame.index
-        if blackout[0] <= pos < blackout[1]:  # scripted camera failure: black image, no depth
+        if self.blackout[0] <= pos < self.blackout[1]:  # scripted camera failure: black image, no depth
             frame = dataclasses.replace(frame, rgb=np.zeros_like(frame.rgb), depth=np.zeros_like(frame.depth))
         st.frames[pos] = _FrameMeta(frame.timestamp, frame.gt_pose)
-        st.sched[frame.index] = sched_of[pos]
-        res = slam.step(frame).track
-        now = replay.sim.now()
+        st.sched[frame.index] = self.sched_of[pos]
+        res = self.slam.step(frame).track
+        now = self.rp.replay.sim.now()
         for kf in res.new_keyframes:
             st.tracked_at[kf.kf_id] = now
             st.kf_ids.append(kf.kf_id)
@@ -347,50 +385,46 @@ def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _
             st.n_lost += 1
         return FrameOutcome(res.state.value, bool(res.new_keyframes))
 
-    sched_of = {p: s for p, s in plan}
-    bo = cfg.replay.blackout
-    if bo and (len(bo) != 2 or bo[0] >= bo[1]):
-        raise BenchError(f"replay.blackout must be [first, end) with first < end, got {bo}")
-    blackout = (bo[0], bo[1]) if bo else (0, 0)
-    if bo:
-        log.warning(f"scripted blackout: frames {bo[0]}..{bo[1] - 1} are delivered black with zero depth")
-    timings: list[FrameTiming] = []
-    from tqdm import tqdm
+    def on_timing(self, tm: FrameTiming) -> None:
+        self.st.lat_log.write(tm.csv(tm.position))
+        self.bar.update(1)
+        self.n_done += 1
+        if self.ck_every > 0 and len(self.st.kf_ids) - self.kf_at_ckpt >= self.ck_every and not tm.dropped:
+            _save_checkpoint(self.out, self.n_done, tm.end_s, self.tracker, self.mapper, self.st, self.resample)
+            self.kf_at_ckpt = len(self.st.kf_ids)
 
-    bar = tqdm(total=len(plan), initial=k0, desc="replay", unit="frame", disable=quiet, leave=False)
-    ck_every = cfg.checkpoint_every if cfg.replay.mode == "lockstep" else 0
-    done = [k0, len(st.kf_ids)]
+    def run(self, k0: int, t_sim0: float) -> list[tuple[float, np.ndarray]]:
+        """Replay plan entries ``k0..``, drain the mapper, close the tracker -> its final trajectory."""
+        try:
+            self.rp.replay.run(self.consume, self.on_timing, plan=self.rp.plan[k0:], load=self.load, t_sim0=t_sim0)
+            self.slam.finish()
+        finally:
+            self.bar.close()
+            self.st.close()
+        final = self.tracker.final_trajectory()
+        self.tracker.close()
+        return final
 
-    def on_timing(tm: FrameTiming) -> None:
-        timings.append(tm)
-        st.lat_log.write(tm.csv(tm.position))
-        bar.update(1)
-        done[0] += 1
-        if ck_every > 0 and len(st.kf_ids) - done[1] >= ck_every and not tm.dropped:
-            _save_checkpoint(out, done[0], tm.end_s, tracker, mapper, st, resample)
-            done[1] = len(st.kf_ids)
 
-    try:
-        replay.run(consume, on_timing, plan=plan[k0:], load=load, t_sim0=t_sim0)
-        slam.finish()
-    finally:
-        bar.close()
-        st.close()
-    final = tracker.final_trajectory()
-    tracker.close()
-
-    _write_tum(out / "traj_est.tum", final)
+def _write_trajectories(out: Path, final: list[tuple[float, np.ndarray]], st: _RunState) -> None:
+    """Stage 6: ``traj_est.tum``, ``traj_gt.tum`` and ``traj_kf_est.tum``."""
+    rf.write_tum(out / rf.TRAJ_EST, final)
     gt_traj = [(f.timestamp, f.gt_pose) for _, f in sorted(st.frames.items()) if f.gt_pose is not None]
-    _write_tum(out / "traj_gt.tum", gt_traj)
+    rf.write_tum(out / rf.TRAJ_GT, gt_traj)
     est_by_t = {round(t, 6): T for t, T in final}
     kf_traj = []
     for kid in st.kf_ids:
         f = st.frames.get(kid)
         if f is not None and round(f.timestamp, 6) in est_by_t:
             kf_traj.append((f.timestamp, est_by_t[round(f.timestamp, 6)]))
-    _write_tum(out / "traj_kf_est.tum", kf_traj)
+    rf.write_tum(out / rf.TRAJ_KF_EST, kf_traj)
 
-    n_dropped = _count_dropped(out / "latency.csv")
+
+def _run_stats(cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState, mapper, final, k0: int,
+               resumed: bool, log: logging.Logger, quiet: bool) -> dict[str, Any]:
+    """Stage 7: the runner's own measurements; with a mapper, also renders the evaluation views and mesh."""
+    n_dropped = _count_dropped(out / rf.LATENCY)
+    plan = rp.plan
     metrics: dict[str, Any] = {
         "n_frames": len(plan),
         "n_processed": len(plan) - n_dropped,
@@ -400,7 +434,7 @@ def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _
         "n_skipped": st.n_skipped,
         "n_keyframes": len(st.kf_ids),
         "loop_events": st.loop_events,
-        "resumed_from_frame": k0 if _ckpt is not None else None,
+        "resumed_from_frame": k0 if resumed else None,
     }
     if mapper is not None:
         from bench.render_eval import render_and_save
@@ -410,21 +444,59 @@ def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _
         if mstats.get("loop_events"):
             metrics["loop_closing"] = mstats["loop_events"]
         metrics["map_mb"] = mapper.memory_bytes() / 1e6
-        render_and_save(cfg, seq, mapper, out, [p for p, _ in plan], final, log, quiet)
+        render_and_save(cfg, rp.seq, mapper, out, [p for p, _ in plan], final, log, quiet)
+    return metrics
+
+
+def _evaluate(out: Path, metrics: dict[str, Any], log: logging.Logger, t_wall0: float) -> dict[str, Any]:
+    """Stage 8: evaluate the folder (``eval.json``) and compose the summary record
+    (:func:`bench.runfolder.summary_of`)."""
     metrics["wall_s"] = time.perf_counter() - t_wall0
     try:
         from bench.eval.evaluate import evaluate_run
     except ImportError:
         log.warning("evaluators not available; metrics.json has run statistics only")
-    else:
-        # flush-to-zero speeds up mapping but makes scipy's cKDTree (mesh metrics) segfault on some
-        # inputs: evaluate with IEEE denormals, as `bench eval` in a fresh process does
-        torch.set_flush_denormal(False)
-        ev = evaluate_run(out)
-        # the runner's own counts (n_tracked, map_mb of the final map) take precedence
-        metrics = {**ev, **metrics}
-        metrics["wall_s"] = time.perf_counter() - t_wall0
-    io.write_json(out / "metrics.json", metrics)  # written last: its presence marks a finished run
+        return metrics
+    import torch
+
+    # flush-to-zero speeds up mapping but makes scipy's cKDTree (mesh metrics) segfault on some
+    # inputs: evaluate with IEEE denormals, as `bench eval` in a fresh process does
+    torch.set_flush_denormal(False)
+    metrics = rf.summary_of(evaluate_run(out), metrics)
+    metrics["wall_s"] = time.perf_counter() - t_wall0
+    return metrics
+
+
+def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _ckpt: dict | None = None) -> RunResult:
+    """One run of ``cfg`` into the run folder ``out`` (stages above, in order). On an error the summary
+    record is written with status ``failed`` (no metrics) and the exception propagates; an interrupt
+    (Ctrl-C, a signal) leaves the folder unfinished, to resume from its checkpoint."""
+    out = Path(out)
+    log = _prepare_folder(cfg, out, _ckpt, quiet)
+    try:
+        return _run_stages(cfg, out, log, quiet, resample, _ckpt)
+    except Exception as e:
+        if not rf.is_finished_run(out):
+            try:
+                rf.write_summary(out, {}, status=rf.FAILED, error=" ".join(str(e).split()) or type(e).__name__)
+            except OSError:
+                pass
+        raise
+
+
+def _run_stages(cfg: RunConfig, out: Path, log: logging.Logger, quiet: bool, resample: bool,
+                ckpt: dict | None) -> RunResult:
+    t_wall0 = time.perf_counter()
+    _seed_everything(cfg)
+    rp = _plan_replay(cfg, resample, log)
+    st = _RunState(out)
+    tracker, mapper, k0, t_sim0 = _build_components(cfg, rp, out, st, ckpt, log)
+    _wire_mapper(cfg, mapper, out, rp.seq)
+    final = _Replayer(cfg, rp, out, st, tracker, mapper, log, resample, k0, quiet).run(k0, t_sim0)
+    _write_trajectories(out, final, st)
+    metrics = _run_stats(cfg, rp, out, st, mapper, final, k0, ckpt is not None, log, quiet)
+    metrics = _evaluate(out, metrics, log, t_wall0)
+    rf.write_summary(out, metrics)  # written last: a finished run's mark
     (out / CKPT).unlink(missing_ok=True)
     log.info(f"done in {metrics['wall_s']:.1f} s")
     return RunResult(out, metrics)

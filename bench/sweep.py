@@ -16,7 +16,6 @@ smaller and positive), so jobs x threads <= cores.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import hashlib
 import io as _io
@@ -37,6 +36,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from bench import io
+from bench import runfolder as rf
 from bench.errors import BenchError
 
 CELL_MARKER = "cell.json"
@@ -51,21 +51,6 @@ Execute = Callable[[Any, Path], dict]
 
 
 # ----------------------------------------------------------------------------- configs and cells
-
-class _RaisingParser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse would print usage and exit
-        raise BenchError(message)
-
-
-def config_from_run_argv(argv: list[str]):
-    """Resolved RunConfig for a ``bench run`` command line (``["--scene", "room0", "--tracker", "gt"]``),
-    through the same flag -> config mapping as ``bench run`` itself."""
-    from bench.commands.run import add_run_args, config_from_args
-
-    p = _RaisingParser(prog="bench run", add_help=False)
-    add_run_args(p)
-    return config_from_args(p.parse_args([str(a) for a in argv]))
-
 
 def parse_ablation_sets(items: Iterable[str] | None) -> list[tuple[str, ...]]:
     """``["none", "no-ft", "no-ft,no-lms"]`` -> ``[(), ("no-ft",), ("no-ft", "no-lms")]`` (validated,
@@ -160,7 +145,7 @@ class CellResult:
 
 
 def one_line_error(e: BaseException) -> str:
-    from bench.cli import expected_errors
+    from bench.errors import expected_errors
 
     try:
         expected = expected_errors()
@@ -211,9 +196,11 @@ def finished_result(cell: Cell, run_dir: Path) -> CellResult | None:
     """The earlier result of a cell when its run folder is complete with the same config, else None."""
     try:
         marker = json.loads((run_dir / CELL_MARKER).read_text())
-        metrics = json.loads((run_dir / "metrics.json").read_text())
     except (OSError, ValueError):
         return None
+    if not rf.is_finished_run(run_dir):
+        return None
+    metrics = {k: v for k, v in rf.read_summary(run_dir).items() if k not in rf.RECORD_FIELDS}
     if not isinstance(marker, dict) or marker.get("status") != "ok" or marker.get("config_hash") != cell.config_hash:
         return None
     return CellResult(cell.key, cell.scene, cell.ablations, "skipped", str(run_dir),

@@ -380,23 +380,11 @@ def _encode(path_suffix: str, img: np.ndarray) -> bytes:
 
 
 def write_mesh_ply(path: Path, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray) -> None:
-    """Binary little-endian PLY with float xyz, uchar rgb vertices and int triangle faces."""
-    from bench.io import write_bytes
+    """Binary little-endian PLY with float xyz, uchar rgb vertices and int triangle faces (colours in
+    [0, 1] rounded half up, as the cached synthetic scenes were written)."""
+    from bench.runfolder import write_mesh_ply as write
 
-    V, F = len(vertices), len(faces)
-    head = ("ply\nformat binary_little_endian 1.0\n"
-            f"element vertex {V}\nproperty float x\nproperty float y\nproperty float z\n"
-            "property uchar red\nproperty uchar green\nproperty uchar blue\n"
-            f"element face {F}\nproperty list uchar int vertex_indices\nend_header\n").encode()
-    vdt = np.dtype([("p", "<f4", 3), ("c", "u1", 3)])
-    va = np.empty(V, vdt)
-    va["p"] = vertices
-    va["c"] = np.clip(colors * 255 + 0.5, 0, 255).astype(np.uint8)
-    fdt = np.dtype([("n", "u1"), ("i", "<i4", 3)])
-    fa = np.empty(F, fdt)
-    fa["n"] = 3
-    fa["i"] = faces
-    write_bytes(path, head + va.tobytes() + fa.tobytes())
+    write(path, vertices, faces, np.clip(colors * 255 + 0.5, 0, 255).astype(np.uint8))
 
 
 def generate(out: Path, frames: int = 300, size: tuple[int, int] = (640, 480), seed: int = 0,

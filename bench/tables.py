@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from bench import io
+from bench import runfolder as rf
 from bench.errors import BenchError
 
 REPO = Path(__file__).resolve().parent.parent
@@ -83,31 +84,16 @@ class RunInfo:
         return f"tracker={self.tracker}, mapper={self.mapper}"
 
 
-def _load_json(p: Path) -> dict:
-    if not p.is_file():
-        return {}
-    try:
-        d = json.loads(p.read_text())
-    except ValueError:
-        return {}
-    return d if isinstance(d, dict) else {}
+_load_json = rf.read_json_dict
 
 
 def load_run(run_dir: Path) -> RunInfo | None:
-    """A run folder's identity (from config.yaml) and its saved metrics (metrics.json, then eval.json)."""
-    import yaml
-
-    cfg_p = run_dir / "config.yaml"
-    if not cfg_p.is_file():
+    """A run folder's identity (from config.yaml) and its saved metrics (``bench.runfolder.read_metrics``:
+    the summary record, overridden by the evaluation record's values); None for a failed run."""
+    cfg = rf.read_config(run_dir)
+    if cfg is None or rf.run_status(run_dir) == rf.FAILED:
         return None
-    try:
-        cfg = yaml.safe_load(cfg_p.read_text()) or {}
-    except yaml.YAMLError:
-        return None
-    if not isinstance(cfg, dict):
-        return None
-    values = _load_json(run_dir / "metrics.json")
-    values.update({k: v for k, v in _load_json(run_dir / "eval.json").items() if v is not None})
+    values = rf.read_metrics(run_dir)
     if not values:
         return None
     ds = cfg.get("dataset") or {}
@@ -126,7 +112,7 @@ def discover_runs(root: Path) -> list[RunInfo]:
     if not root.is_dir():
         return []
     runs = []
-    for cfg in sorted(root.rglob("config.yaml")):
+    for cfg in sorted(root.rglob(rf.CONFIG)):
         if len(cfg.relative_to(root).parts) > 4:
             continue
         r = load_run(cfg.parent)
@@ -139,7 +125,7 @@ def _latest_per(runs: list[RunInfo], key) -> list[RunInfo]:
     best: dict[Any, RunInfo] = {}
     for r in runs:
         k = key(r)
-        t = max((p.stat().st_mtime for p in (r.path / "metrics.json", r.path / "eval.json") if p.is_file()), default=0)
+        t = max((p.stat().st_mtime for p in (r.path / rf.SUMMARY, r.path / rf.EVALUATION) if p.is_file()), default=0)
         if k not in best or t >= best[k].values.get("_mtime", 0):
             r.values["_mtime"] = t
             best[k] = r

@@ -10,15 +10,25 @@ tests/test_mesh.py checks this). Blocks share their boundary lattice planes, so 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 import torch
 
+from ngel.octree.octree import Octree
 from ngel.types import Mesh
 
-if TYPE_CHECKING:
-    from ngel.mapping.submap import SubMap
+
+class MeshSource(Protocol):
+    """What meshing needs of a sub-map (``ngel.mapping.submap.SubMap`` is one), in its own frame:
+    the octree and occupancy / colour queries at points (metres)."""
+
+    octree: Octree
+    device: torch.device
+
+    def query_voxel_points(self, voxel: torch.Tensor, u: torch.Tensor) -> tuple: ...
+
+    def query_points(self, points_sub: torch.Tensor) -> tuple: ...
 
 
 def _empty_mesh() -> Mesh:
@@ -52,7 +62,7 @@ def merge_meshes(meshes: list[Mesh], weld: float = 0.0) -> Mesh:
     return Mesh(v.astype(np.float32), f.astype(np.int64), c.astype(np.float32))
 
 
-def extract_octree_mesh(submap: "SubMap", resolution: int = 4, block_shift: int = 3, level: float = 0.5,
+def extract_octree_mesh(submap: MeshSource, resolution: int = 4, block_shift: int = 3, level: float = 0.5,
                         chunk_voxels: int = 4096) -> Mesh:
     """Mesh of a sub-map in its own frame (metres) with vertex colours from the colour decoder."""
     from skimage.measure import marching_cubes
@@ -109,13 +119,12 @@ def extract_octree_mesh(submap: "SubMap", resolution: int = 4, block_shift: int 
     return mesh
 
 
-def write_ply(path: str | Path, mesh: Mesh) -> Path:
-    """Binary little-endian PLY with float vertices, uchar colours (when present), int faces."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    v = np.ascontiguousarray(mesh.vertices, dtype="<f4")
-    f = np.ascontiguousarray(mesh.faces, dtype="<i4")
-    has_c = mesh.colors is not None and len(mesh.colors) == len(v)
+def ply_bytes(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None = None) -> bytes:
+    """Binary little-endian PLY: float32 xyz [m], uchar rgb (when ``colors`` has one row per vertex:
+    uint8 taken as is, floats in [0, 1] rounded), int32 triangle indices."""
+    v = np.asarray(vertices, dtype="<f4").reshape(-1, 3)
+    f = np.asarray(faces, dtype="<i4").reshape(-1, 3)
+    has_c = colors is not None and len(colors) == len(v)
     head = ["ply", "format binary_little_endian 1.0", f"element vertex {len(v)}",
             "property float x", "property float y", "property float z"]
     if has_c:
@@ -125,12 +134,19 @@ def write_ply(path: str | Path, mesh: Mesh) -> Path:
     va = np.empty(len(v), dtype=vdt)
     va["x"], va["y"], va["z"] = v[:, 0], v[:, 1], v[:, 2]
     if has_c:
-        c = np.clip(np.round(np.asarray(mesh.colors) * 255), 0, 255).astype(np.uint8)
+        c = np.asarray(colors)
+        if c.dtype != np.uint8:
+            c = np.clip(np.round(c.astype(np.float64) * 255.0), 0, 255).astype(np.uint8)
         va["r"], va["g"], va["b"] = c[:, 0], c[:, 1], c[:, 2]
     fa = np.empty(len(f), dtype=[("n", "u1"), ("i", "<i4", (3,))])
     fa["n"], fa["i"] = 3, f
-    with open(path, "wb") as fh:
-        fh.write(("\n".join(head) + "\n").encode("ascii"))
-        fh.write(va.tobytes())
-        fh.write(fa.tobytes())
+    return ("\n".join(head) + "\n").encode("ascii") + va.tobytes() + fa.tobytes()
+
+
+def write_ply(path: str | Path, mesh: Mesh) -> Path:
+    """:func:`ply_bytes` of ``mesh`` written to ``path`` (the harness writes run folders atomically
+    through ``bench.runfolder.write_mesh_ply``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(ply_bytes(mesh.vertices, mesh.faces, mesh.colors))
     return path

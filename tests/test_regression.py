@@ -95,7 +95,7 @@ def test_skipped_shared_data_case(tmp_path, scene_cfg, fake_runner, monkeypatch)
     assert [r.status for r in res] == ["skip"] and not res[0].failures
     assert lines == [f"SKIP  real: needs shared data ({tmp_path / 'absent'} is absent)"]
     assert fake_runner["configs"] == []  # nothing was run
-    assert rg.run_argv(cases[1].run)[3] == str(tmp_path / "absent" / "7scenes-redkitchen")
+    assert rg.run_options(cases[1].run)["path"] == str(tmp_path / "absent" / "7scenes-redkitchen")
 
 
 def test_run_error_is_reported_and_others_run(tmp_path, scene_cfg, monkeypatch):

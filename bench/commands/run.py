@@ -3,13 +3,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 from pathlib import Path
 
-from bench.ablations import parse_ablations
-from bench.runner import REPO, run
-from bench.scenes import CONFIGS, resolve_scene
-from ngel.config import load_config, parse_override
+from bench.runner import run
+from bench.runspec import CONFIG_OPTIONS, default_out, run_config
 
 
 def add_run_args(p: argparse.ArgumentParser) -> None:
@@ -37,32 +34,8 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace):
-    overrides: dict = {}
-    path = args.config or (resolve_scene(args.scene) if args.scene else CONFIGS / "base.yaml")
-    flag_map = {
-        "dataset": "dataset.kind", "path": "dataset.path", "tracker": "tracker.kind", "mapper": "mapper.kind",
-        "start": "dataset.start", "frames": "dataset.frames", "stride": "dataset.stride", "mode": "replay.mode",
-        "speed": "replay.speed", "seed": "seed", "vocab": "tracker.orb.vocab", "on_bad_frame": "dataset.on_bad_frame",
-    }
-    for flag, key in flag_map.items():
-        v = getattr(args, flag, None)
-        if v is not None:
-            overrides[key] = v
-    abl = parse_ablations(args.ablate)
-    if abl:
-        overrides["mapper.ablations"] = abl
-    for s in args.set:
-        k, v = parse_override(s)
-        overrides[k] = v
-    cfg = load_config(path, overrides)
-    if not cfg.name:
-        cfg.name = args.scene.replace("/", "_") if args.scene else (Path(cfg.dataset.path).name or cfg.dataset.kind)
-    return cfg
-
-
-def default_out(cfg) -> Path:
-    tag = "-".join([cfg.name, cfg.tracker.kind, cfg.mapper.kind] + cfg.mapper.ablations)
-    return REPO / "results" / "runs" / re.sub(r"[^A-Za-z0-9_.+-]", "_", tag)
+    """The run's config from the parsed flags (:func:`bench.runspec.run_config`)."""
+    return run_config({k: v for k, v in vars(args).items() if k in CONFIG_OPTIONS})
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -27,18 +27,16 @@ def add_sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def run_argv(args: argparse.Namespace, scene: str, ablations: tuple[str, ...]) -> list[str]:
-    """The ``bench run`` command line of one cell."""
-    argv = ["--scene", scene]
+def run_options(args: argparse.Namespace, scene: str, ablations: tuple[str, ...]) -> dict:
+    """The run options (:func:`bench.runspec.run_config`) of one cell."""
+    opts: dict = {"scene": scene}
     for flag in ("tracker", "mapper", "start", "frames", "stride", "mode", "seed", "vocab"):
-        v = getattr(args, flag)
-        if v is not None:
-            argv += [f"--{flag}", str(v)]
+        if getattr(args, flag) is not None:
+            opts[flag] = getattr(args, flag)
     if ablations:
-        argv += ["--ablate", ",".join(ablations)]
-    for s in args.set:
-        argv += ["--set", s]
-    return argv
+        opts["ablate"] = ",".join(ablations)
+    opts["set"] = list(args.set)
+    return opts
 
 
 def default_out(cells) -> Path:
@@ -50,9 +48,10 @@ def default_out(cells) -> Path:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from bench import sweep as sw
+    from bench.runspec import run_config
 
     sets = sw.parse_ablation_sets(args.ablate)
-    cells = sw.plan(args.scenes, sets, lambda scene, abl: sw.config_from_run_argv(run_argv(args, scene, abl)))
+    cells = sw.plan(args.scenes, sets, lambda scene, abl: run_config(run_options(args, scene, abl)))
     out = args.out or default_out(cells)
     res = sw.sweep(cells, out, jobs=args.jobs, executor=args.executor, address=args.address,
                    progress=not args.quiet)

@@ -13,25 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import runfolder as rf
 from bench.errors import BenchError
 
-LATENCY_COLS = ("frame", "scheduled_s", "start_s", "end_s", "state", "keyframe", "dropped")
-KF_COLS = ("kf_id", "arrival_s", "tracked_s", "integrated_s", "iters", "loss_first", "loss_last", "loss_settled_iter")
+LATENCY_COLS = rf.LATENCY_COLS
+KF_COLS = rf.KF_COLS
 
 
-def _read_csv(path: Path, required: tuple[str, ...]):
-    import pandas as pd
-
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    try:
-        df = pd.read_csv(path)
-    except Exception as e:  # empty / malformed file
-        raise BenchError(f"{path}: unreadable CSV ({e})") from None
-    missing = [c for c in required if c not in df.columns]
-    if missing:
-        raise BenchError(f"{path}: missing column(s) {', '.join(missing)}")
-    return df
+_read_csv = rf.read_csv
 
 
 def _pct(x: np.ndarray, q: float) -> float:
@@ -81,17 +70,15 @@ def tracking_time(path: str | Path) -> dict:
 
 
 def memory(path: str | Path) -> dict:
-    import pandas as pd
-
-    df = _read_csv(Path(path), ("kf_index", "map_bytes"))
-    b = pd.to_numeric(df["map_bytes"], errors="coerce").dropna().to_numpy(float)
+    m = rf.read_memory(path)
+    b = m.map_bytes[~np.isnan(m.map_bytes)]
     if not len(b):
         raise BenchError(f"{path}: no map_bytes values")
     out = {"map_mb": float(b[-1] / 1e6), "map_mb_peak": float(b.max() / 1e6)}
-    if "n_submaps" in df.columns:
-        n = pd.to_numeric(df["n_submaps"], errors="coerce").dropna()
+    if m.n_submaps is not None:
+        n = m.n_submaps[~np.isnan(m.n_submaps)]
         if len(n):
-            out["n_submaps"] = int(n.iloc[-1])
+            out["n_submaps"] = int(n[-1])
     return out
 
 
@@ -101,12 +88,12 @@ def latency_arrays(run_dir: str | Path) -> dict[str, np.ndarray]:
 
     run_dir = Path(run_dir)
     out: dict[str, np.ndarray] = {}
-    p = run_dir / "latency_kf.csv"
+    p = run_dir / rf.LATENCY_KF
     if p.is_file():
         df = _read_csv(p, ("arrival_s", "integrated_s"))
         lat = (pd.to_numeric(df["integrated_s"], errors="coerce") - pd.to_numeric(df["arrival_s"], errors="coerce"))
         out["latency_kf_ms"] = lat.dropna().to_numpy(float) * 1000.0
-    p = run_dir / "latency.csv"
+    p = run_dir / rf.LATENCY
     if p.is_file():
         df = _read_csv(p, ("start_s", "end_s"))
         dt = pd.to_numeric(df["end_s"], errors="coerce") - pd.to_numeric(df["start_s"], errors="coerce")

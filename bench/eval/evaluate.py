@@ -1,6 +1,6 @@
 """``evaluate_run(run_dir)``: every metric the run folder allows, written to ``eval.json``.
 
-Reads only the run folder (format in ``bench/runner.py``); never imports mapping internals. Each
+Reads only the run folder (format in ``bench/runfolder.py``); never imports mapping internals. Each
 missing or broken piece is skipped with a line in ``notes`` instead of failing the whole evaluation.
 
 Keys (all optional): ``ate_rmse_cm`` (+ ``ate_mean_cm``, ``ate_median_cm``, ``ate_max_cm``,
@@ -12,14 +12,13 @@ present, else gt pose; ``render_headline`` says which); ``mesh_acc_cm``, ``mesh_
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bench import io
+from bench import runfolder as rf
 from bench.errors import BenchError
 
 PROTOCOLS = ("random100", "every5")
@@ -29,42 +28,11 @@ _EXPECTED = (BenchError, OSError, ValueError, KeyError)
 
 def read_config(run_dir: Path) -> dict:
     """The resolved ``config.yaml`` as a plain dict (safe YAML), {} when absent/unreadable."""
-    import yaml
-
-    p = run_dir / "config.yaml"
-    if not p.is_file():
-        return {}
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError:
-        return {}
-    return data if isinstance(data, dict) else {}
+    return rf.read_config(run_dir) or {}
 
 
-def read_gt_to_est(run_dir: Path) -> np.ndarray | None:
-    """``gt_to_est.json``: the 4x4 mapping the reference frame into the tracker's world (written by the
-    render step), None when absent; BenchError naming the file when it is not a finite 4x4 matrix."""
-    p = run_dir / "gt_to_est.json"
-    if not p.is_file():
-        return None
-    try:
-        A = np.asarray(json.loads(p.read_text())["T"], dtype=np.float64)
-        if A.shape != (4, 4) or not np.isfinite(A).all():
-            raise ValueError("not a finite 4x4 matrix")
-    except (ValueError, KeyError, TypeError) as e:
-        raise BenchError(f"{p}: {e}") from None
-    return A
-
-
-def read_metrics(run_dir: Path) -> dict:
-    p = run_dir / "metrics.json"
-    if not p.is_file():
-        return {}
-    try:
-        data = json.loads(p.read_text())
-    except ValueError:
-        return {}
-    return data if isinstance(data, dict) else {}
+read_gt_to_est = rf.read_gt_to_est
+read_metrics = rf.read_summary
 
 
 def _finite(d: dict) -> dict:
@@ -79,8 +47,8 @@ def _finite(d: dict) -> dict:
 
 
 def find_gt_mesh(run_dir: Path, cfg: dict, metrics: dict) -> Path | None:
-    cands: list[Path] = [run_dir / "gt_mesh.ply"]
-    txt = run_dir / "gt_mesh.txt"
+    cands: list[Path] = [run_dir / rf.GT_MESH]
+    txt = run_dir / rf.GT_MESH_REF
     if txt.is_file():
         s = txt.read_text().strip()
         if s:
@@ -119,18 +87,18 @@ def _tum_poses(arr: np.ndarray, every: int = 10) -> list[np.ndarray]:
 def _trajectory(run_dir: Path, res: dict, notes: list[str]) -> None:
     from bench.eval import trajectory as tr
 
-    gt_p, est_p, kf_p = run_dir / "traj_gt.tum", run_dir / "traj_est.tum", run_dir / "traj_kf_est.tum"
+    gt_p, est_p, kf_p = run_dir / rf.TRAJ_GT, run_dir / rf.TRAJ_EST, run_dir / rf.TRAJ_KF_EST
     if not gt_p.is_file():
-        notes.append("ate skipped: traj_gt.tum missing")
+        notes.append(f"ate skipped: {rf.TRAJ_GT} missing")
         return
     try:
-        gt = tr.read_tum(gt_p)
+        gt = rf.read_tum(gt_p)
     except _EXPECTED as e:
         notes.append(f"ate skipped: {e}")
         return
     if est_p.is_file():
         try:
-            est = tr.read_tum(est_p)
+            est = rf.read_tum(est_p)
             res["n_tracked"] = int(len(est))
             a = tr.ate(est, gt)
             res.update({"ate_rmse_cm": a.rmse_cm, "ate_mean_cm": a.mean_cm, "ate_median_cm": a.median_cm,
@@ -139,17 +107,17 @@ def _trajectory(run_dir: Path, res: dict, notes: list[str]) -> None:
         except _EXPECTED as e:
             notes.append(f"ate skipped: {e}")
     else:
-        notes.append("ate skipped: traj_est.tum missing")
-    on_p = run_dir / "traj_online.tum"
+        notes.append(f"ate skipped: {rf.TRAJ_EST} missing")
+    on_p = run_dir / rf.TRAJ_ONLINE
     if on_p.is_file():  # poses as known at each frame's own time (before later loop corrections)
         try:
-            a = tr.ate(tr.read_tum(on_p), gt)
+            a = tr.ate(rf.read_tum(on_p), gt)
             res.update({"ate_online_rmse_cm": a.rmse_cm, "ate_online_n_matched": a.n_matched})
         except _EXPECTED as e:
             notes.append(f"ate_online skipped: {e}")
     if kf_p.is_file():
         try:
-            a = tr.ate(tr.read_tum(kf_p), gt)
+            a = tr.ate(rf.read_tum(kf_p), gt)
             res.update({"ate_kf_rmse_cm": a.rmse_cm, "ate_kf_n_matched": a.n_matched})
         except _EXPECTED as e:
             notes.append(f"ate_kf skipped: {e}")
@@ -159,8 +127,8 @@ def _renders(run_dir: Path, res: dict, notes: list[str], depth_scale: float, wit
              lpips_weights: str | Path | None) -> None:
     from bench.eval import image
 
-    root = run_dir / "renders"
-    gt_dir = root / "gt_frames"
+    root = run_dir / rf.RENDERS
+    gt_dir = root / rf.GT_FRAMES
     if not root.is_dir():
         notes.append("render metrics skipped: renders/ missing")
         return
@@ -168,10 +136,10 @@ def _renders(run_dir: Path, res: dict, notes: list[str], depth_scale: float, wit
         notes.append("render metrics skipped: renders/gt_frames missing")
         return
     # protocol folders are named by the run (random<N>, every<K>): take every one that lists frames
-    found = sorted(p.parent.name for p in root.glob("*/frames.txt"))
+    found = sorted(p.parent.name for p in root.glob(f"*/{rf.FRAMES_TXT}"))
     protos = [p for p in PROTOCOLS if p in found] + [p for p in found if p not in PROTOCOLS]
     for proto in protos:
-        frames_txt = root / proto / "frames.txt"
+        frames_txt = root / proto / rf.FRAMES_TXT
         frames = None
         if frames_txt.is_file():
             try:
@@ -205,9 +173,9 @@ def _mesh(run_dir: Path, cfg: dict, metrics: dict, res: dict, notes: list[str], 
     from bench.eval import mesh as me
     from bench.eval import trajectory as tr
 
-    rec = run_dir / "mesh.ply"
+    rec = run_dir / rf.MESH
     if not rec.is_file():
-        notes.append("mesh metrics skipped: mesh.ply missing")
+        notes.append(f"mesh metrics skipped: {rf.MESH} missing")
         return
     gt_mesh = find_gt_mesh(run_dir, cfg, metrics)
     if gt_mesh is None:
@@ -215,9 +183,9 @@ def _mesh(run_dir: Path, cfg: dict, metrics: dict, res: dict, notes: list[str], 
         return
     kw: dict[str, Any] = {}
     intr = _intrinsics(cfg)
-    if intr is not None and (run_dir / "traj_gt.tum").is_file():
+    if intr is not None and (run_dir / rf.TRAJ_GT).is_file():
         try:
-            kw = {"poses_c2w": _tum_poses(tr.read_tum(run_dir / "traj_gt.tum")), "K": intr[0],
+            kw = {"poses_c2w": _tum_poses(rf.read_tum(run_dir / rf.TRAJ_GT)), "K": intr[0],
                   "width": intr[1], "height": intr[2]}
         except _EXPECTED as e:
             notes.append(f"mesh frustum culling off: {e}")
@@ -242,8 +210,8 @@ def _mesh(run_dir: Path, cfg: dict, metrics: dict, res: dict, notes: list[str], 
 def _cost(run_dir: Path, res: dict, notes: list[str]) -> None:
     from bench.eval import cost
 
-    for name, fn in (("latency_kf.csv", cost.kf_latency), ("latency.csv", cost.tracking_time),
-                     ("memory.csv", cost.memory)):
+    for name, fn in ((rf.LATENCY_KF, cost.kf_latency), (rf.LATENCY, cost.tracking_time),
+                     (rf.MEMORY, cost.memory)):
         p = run_dir / name
         if not p.is_file():
             notes.append(f"{name} missing")
@@ -253,7 +221,7 @@ def _cost(run_dir: Path, res: dict, notes: list[str]) -> None:
         except _EXPECTED as e:
             notes.append(f"{name} skipped: {e}")
             continue
-        if name == "latency.csv":
+        if name == rf.LATENCY:
             out = {k: v for k, v in out.items() if k.startswith("track_")}
         res.update(out)
 
@@ -272,7 +240,7 @@ def evaluate_run(run_dir: str | Path, write: bool = True, with_lpips: bool | Non
     if mesh_samples is None:
         mesh_samples = int(ev_cfg.get("mesh_samples", 200_000) or 200_000)
     ds = cfg.get("dataset") if isinstance(cfg.get("dataset"), dict) else {}
-    depth_scale = 5000.0  # the run-folder encoding, whatever the dataset's own scale
+    depth_scale = rf.DEPTH_PNG_SCALE  # the run-folder encoding, whatever the dataset's own scale
     res: dict[str, Any] = {}
     notes: list[str] = []
     steps = (
@@ -291,5 +259,5 @@ def evaluate_run(run_dir: str | Path, write: bool = True, with_lpips: bool | Non
     res["notes"] = notes
     res = _finite(res)
     if write:
-        io.write_json(run_dir / "eval.json", res)
+        rf.write_evaluation(run_dir, res)
     return res

@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from bench.errors import BenchError
+from bench.runfolder import DEPTH_PNG_SCALE
 
-DEPTH_SCALE = 5000.0
+DEPTH_SCALE = DEPTH_PNG_SCALE  # the run folder's depth encoding (bench.runfolder)
 PSNR_CAP_DB = 100.0  # identical images: report a finite cap instead of +inf
 
 

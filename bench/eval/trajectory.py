@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import runfolder as rf
 from bench.errors import BenchError
 
 MAX_DIFF_S = 0.02
@@ -46,24 +47,7 @@ class AlignedTrajectories:
     alignment: str = "se3"  # "translation" when Umeyama was impossible (< 3 or collinear positions)
 
 
-def read_tum(path: str | Path) -> np.ndarray:
-    """(N, 8) float64 array ``t tx ty tz qx qy qz qw`` from a TUM file (``#`` comments allowed)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such trajectory file")
-    rows = []
-    for ln, line in enumerate(path.read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        parts = s.replace(",", " ").split()
-        if len(parts) != 8:
-            raise BenchError(f"{path}:{ln}: expected 8 numbers 't tx ty tz qx qy qz qw', got {len(parts)}")
-        try:
-            rows.append([float(p) for p in parts])
-        except ValueError:
-            raise BenchError(f"{path}:{ln}: not a number in {s!r}") from None
-    return np.asarray(rows, dtype=np.float64).reshape(-1, 8)
+read_tum = rf.read_tum  # the run folder's TUM reader (kept here for callers of bench.eval.trajectory)
 
 
 def _to_evo(arr: np.ndarray):

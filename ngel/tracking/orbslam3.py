@@ -426,16 +426,14 @@ class OrbSlam3Tracker:
 
     @staticmethod
     def _resolve_vocab(vocab_path: str | os.PathLike | None) -> Path:
+        """The vocabulary path given by the caller (the harness resolves its default,
+        ``bench.vocab_asset.resolve_vocab``), else ``$NGEL_ORB_VOCAB``."""
         if vocab_path:
             return Path(vocab_path)
-        try:
-            from bench.vocab_asset import resolve_vocab
-        except ImportError:
-            env = os.environ.get("NGEL_ORB_VOCAB", "")
-            if not env:
-                raise FileNotFoundError("no ORB vocabulary: set tracker.orb.vocab or NGEL_ORB_VOCAB") from None
-            return Path(env)
-        return resolve_vocab("")
+        env = os.environ.get("NGEL_ORB_VOCAB", "")
+        if not env:
+            raise FileNotFoundError("no ORB vocabulary: pass its path (tracker.orb.vocab) or set NGEL_ORB_VOCAB")
+        return Path(env)
 
     def _log(self, msg: str) -> None:
         self.events.append(msg)
