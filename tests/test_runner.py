@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from bench import runfolder
 from bench.cli import main as bench_main
 from bench.errors import BenchError
 from bench.runner import run
@@ -72,7 +73,9 @@ def test_bad_input_run_error_policy_stops_with_one_line_and_no_metrics(synth_seq
     seq = _break_frame(synth_seq, tmp_path / "seq", 4)
     with pytest.raises(BenchError, match=r"^frame 4: missing colour file results/frame000004.jpg$"):
         run(_cfg(seq, **{"dataset.on_bad_frame": "error"}), tmp_path / "r", quiet=True)
-    assert not (tmp_path / "r" / "metrics.json").exists()
+    rec = json.loads((tmp_path / "r" / "metrics.json").read_text())  # a failed summary, no metrics
+    assert rec == {"status": "failed", "error": "frame 4: missing colour file results/frame000004.jpg"}
+    assert runfolder.run_status(tmp_path / "r") == "failed" and not runfolder.is_finished_run(tmp_path / "r")
     assert len((tmp_path / "r" / "latency.csv").read_text().splitlines()) == 1 + 4  # frames 0-3 logged
     assert _no_temp_files(tmp_path / "r")
 
