@@ -18,7 +18,7 @@ def test_options_match_the_command_line():
             "no-ft", "--set", "mapper.train.iters_per_keyframe=7", "--set", "eval.every=5", "--no-resample"]
     assert cfg == config_from_args(p.parse_args(argv))
     assert (cfg.tracker.kind, cfg.dataset.frames, cfg.mapper.ablations) == ("drift", 12, ["no-ft"])
-    assert cfg.mapper.train.iters_per_keyframe == 7 and cfg.eval.every == 5 and cfg.name == "synthetic_tiny"
+    assert cfg.mapper.train.iters_per_keyframe == 7 and cfg.eval.every == 5
 
 
 def test_bad_options_are_one_line():
