@@ -118,6 +118,7 @@ class OctreeConfig:
     max_points_per_frame: int = 20000
     feature_init_std: float = 0.01  # std of the normal init of new corner features
     train_far_margin: float = 0.1  # >0: training rays stop at observed depth + this [m] (occluded voxels skipped)
+    render_min_transmittance: float = 1e-4  # >0: evaluation renders stop a ray once its transmittance is below this
 
 
 @dataclass
@@ -135,6 +136,7 @@ class TrainConfig:
     lr_decoder: float = 0.005
     lambda_color: float = 1.0
     final_iters: int = 0  # extra iterations on all keyframes at the end of the sequence
+    skip_weight: float = 1e-4  # >0: samples whose weight (no-grad pre-pass) is below this get no gradient pass
 
 
 @dataclass

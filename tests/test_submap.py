@@ -1,4 +1,5 @@
 import numpy as np
+import torch
 import pytest
 
 from ngel.config import DecoderConfig, OctreeConfig, TrainConfig
@@ -91,7 +92,7 @@ def test_octree_mapper_protocol():
     from ngel.types import Keyframe, PoseUpdate, PoseUpdateKind
 
     cfg = MapperConfig(kind="octree", octree=OctreeConfig(bound=2.56),
-                       train=TrainConfig(rays_per_iter=200, iters_per_keyframe=3, final_iters=2))
+                       train=TrainConfig(rays_per_iter=200, iters_per_keyframe=3, final_iters=20))
     m = OctreeMapper(cfg)
     for i, c2w in enumerate([pose(), pose(0.05, 0.0, 0.05)]):
         st = m.add_keyframe(Keyframe(i, plane_frame(i, c2w), c2w))
@@ -99,9 +100,58 @@ def test_octree_mapper_protocol():
         assert st["submap"] == 0
     assert m.update_poses(PoseUpdate(PoseUpdateKind.LOCAL_BA, 1, {1: pose(0.06, 0.0, 0.05), 7: pose()}))["applied"] == 1
     m.finish()
-    assert m.stats()["mapping_iters"] == 8 and m.stats()["n_submaps"] == 1
+    assert m.stats()["mapping_iters"] == 26 and m.stats()["n_submaps"] == 1
     r = m.render(pose(), K)
     assert r.depth.shape == (K.height, K.width)
     assert m.memory_bytes() > 0
     mesh = m.extract_mesh()
     assert mesh is not None and mesh.vertices.ndim == 2
+
+
+def _grads(sm, out, batch):
+    from ngel.mapping.losses import mapping_loss
+
+    loss, _ = mapping_loss(out.rgb, out.depth, batch.rgb, batch.depth, sm.train_cfg.lambda_color)
+    params = [sm.features.weight, *sm.decoders.parameters()]
+    return torch.cat([g.reshape(-1) for g in torch.autograd.grad(loss, params)])
+
+
+def test_weight_skipping_matches_full_render_and_gradients_on_trained_map():
+    sm = make_submap()
+    sm.train_cfg.skip_weight = 0.0
+    sm.train(150)
+    batch = sm.sample_rays(sm.keyframe_ids, 400)
+    samples = sm._trace(batch.origins, batch.dirs, batch.depth, jitter=True)
+    full = sm._render_samples(samples)
+    sm.train_cfg.skip_weight = 1e-4
+    pruned, n_grad = sm._render_samples_train(samples)
+    assert n_grad < 0.5 * samples.n_samples  # a trained plane: most samples carry no weight
+    assert torch.allclose(pruned.depth, full.depth, atol=1e-4)  # exact up to float rounding
+    assert torch.allclose(pruned.acc, full.acc, atol=1e-5)
+    assert (pruned.rgb - full.rgb).abs().max() < 1e-4 * samples.t.numel() / 400 * 3
+    assert torch.equal(pruned.n_samples, full.n_samples)
+    g_full, g_pruned = _grads(sm, full, batch), _grads(sm, pruned, batch)
+    cos = torch.nn.functional.cosine_similarity(g_full, g_pruned, dim=0)
+    assert cos > 0.99, float(cos)
+    assert (g_pruned.norm() / g_full.norm() - 1).abs() < 0.05
+
+
+def test_early_terminated_render_matches_full_render():
+    sm = make_submap()
+    sm.train(60)
+    c2w = pose(0.0, 0.01, 0.0)
+    sm.octree_cfg.render_min_transmittance = 0.0
+    sm.render_work = (0, 0)
+    full = sm.render(c2w, K)
+    traced_full, dec_full = sm.render_work
+    assert dec_full == traced_full
+    sm.octree_cfg.render_min_transmittance = 1e-4
+    sm.render_work = (0, 0)
+    fast = sm.render(c2w, K)
+    traced, decoded = sm.render_work
+    assert traced == traced_full and decoded <= traced  # one voxel layer: rays stop within the first round
+    assert np.abs(fast.depth - full.depth).max() < 1e-4 * 2 * sm.octree.side + 1e-5
+    assert np.abs(fast.acc - full.acc).max() < 1.1e-4
+    assert np.abs(fast.rgb - full.rgb).max() < 1.1e-4 + 1e-6 * 2000
+    assert (fast.uncertainty <= 0.25 + 1e-6).all()
+    assert np.array_equal(fast.uncertainty == 0.25, full.uncertainty == 0.25)

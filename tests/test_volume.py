@@ -76,3 +76,64 @@ def test_lazy_color_matches_full_render_and_skips_negligible_samples():
     assert skipped.any() and len(asked) == 1 and asked[0].numel() == int((~skipped).sum())
     bound = torch.zeros(n_rays).index_add(0, ray_id, ref.weights * skipped)
     assert torch.all((lazy.rgb - ref.rgb).abs() <= bound[:, None] + 1e-7)
+
+
+def _random_hits(seed=0, k=5):
+    g = torch.Generator().manual_seed(seed)
+    counts = torch.tensor([0, 1, 3, 9, 30, 2, 17])
+    hit_ray = torch.repeat_interleave(torch.arange(len(counts)), counts)
+    h = hit_ray.numel()
+    t = torch.cumsum(torch.rand(h, k, generator=g).reshape(-1), 0).reshape(h, k) * 0.1
+    logits = torch.randn(h, k, generator=g) * 3 - 1
+    rgb = torch.rand(h, k, 3, generator=g)
+    return counts, hit_ray, t, torch.sigmoid(logits), rgb
+
+
+def test_early_stop_render_matches_full_within_stated_bounds():
+    from ngel.render.volume import render_hits_early_stop
+
+    counts, hit_ray, t, occ, rgb = _random_hits()
+    n, k = len(counts), t.shape[1]
+    ray_s = hit_ray.repeat_interleave(k)
+    full = render_packed(occ.reshape(-1), rgb.reshape(-1, 3), t.reshape(-1), ray_s, n)
+
+    def decode(idx):
+        return occ[idx], lambda s: rgb[idx].reshape(-1, 3)[s]
+
+    stop = 1e-3
+    out, st = render_hits_early_stop(decode, t, hit_ray, n, min_transmittance=stop, first_hits=1)
+    assert st.traced == occ.numel() and st.decoded < st.traced  # the long rays stop early
+    assert torch.allclose(out.depth, full.depth, atol=stop * float(t.max()) + 1e-5)
+    assert torch.allclose(out.acc, full.acc, atol=stop + 1e-6)
+    assert torch.allclose(out.rgb, full.rgb, atol=stop + 1e-6 * occ.numel())
+    assert torch.equal(out.n_samples, full.n_samples)
+    assert out.uncertainty[0] == EMPTY_VARIANCE and (out.uncertainty <= 0.25).all()
+    exact, st0 = render_hits_early_stop(decode, t, hit_ray, n, min_transmittance=0.0, min_weight=0.0)
+    assert st0.decoded == st0.traced
+    assert torch.allclose(exact.depth, full.depth, atol=1e-5) and torch.allclose(exact.rgb, full.rgb, atol=1e-5)
+    assert torch.allclose(exact.uncertainty, full.uncertainty, atol=1e-6)
+
+
+def test_skip_render_forward_exact_and_gradient_bounded_by_skipped_weight():
+    from ngel.render.volume import render_packed_skip
+
+    counts, hit_ray, t, occ, rgb = _random_hits(1)
+    n, k = len(counts), t.shape[1]
+    ray_s = hit_ray.repeat_interleave(k)
+    logits = torch.logit(occ.reshape(-1)).double().requires_grad_(True)
+    col = rgb.reshape(-1, 3).double().requires_grad_(True)
+    tt, o = t.reshape(-1).double(), torch.sigmoid(logits)
+    full = render_packed(o, col, tt, ray_s, n)
+    w = full.weights.detach()
+    keep = torch.nonzero(w > 1e-3).squeeze(1)
+    part = render_packed_skip(o.detach(), tt, ray_s, n, keep, o[keep], col[keep])
+    assert torch.allclose(part.depth, full.depth, atol=1e-9) and torch.allclose(part.acc, full.acc, atol=1e-9)
+    skipped = torch.zeros(n, dtype=torch.float64).index_add_(0, ray_s, w.index_fill(0, keep, 0.0))
+    assert ((part.rgb - full.rgb).abs() <= skipped[:, None] + 1e-12).all()
+    target = torch.rand(n, dtype=torch.float64)
+    gf = torch.autograd.grad(((full.depth - target) ** 2).sum(), logits, retain_graph=True)[0]
+    gp = torch.autograd.grad(((part.depth - target) ** 2).sum(), logits)[0]
+    assert torch.allclose(gp[keep], gf[keep], atol=1e-9)  # the kept samples' gradient is exact
+    drop = torch.ones_like(w, dtype=torch.bool).index_fill(0, keep, False)
+    bound = 2 * (full.depth - target).abs().max() * float(tt.max()) * w
+    assert (gf[drop].abs() <= bound[drop] + 1e-12).all() and (gp[drop] == 0).all()

@@ -22,7 +22,8 @@ from ngel.mapping.losses import mapping_loss
 from ngel.octree.features import CornerFeatures
 from ngel.octree.octree import Octree
 from ngel.render.sampling import PackedSamples, VoxelHits, sample_in_voxels, traverse
-from ngel.render.volume import EMPTY_VARIANCE, RayRender, render_packed, render_packed_lazy_color
+from ngel.render.volume import (EMPTY_VARIANCE, RayRender, exclusive_transmittance, render_hits_early_stop, render_packed,
+                                render_packed_lazy_color, render_packed_skip)
 from ngel.types import Frame, Intrinsics, Mesh, RenderOutput
 
 
@@ -74,6 +75,8 @@ class SubMap:
         self.n_iters = 0
         self.loss_log: list[float] = []
         self.samples_per_ray_log: list[float] = []
+        self.render_work = (0, 0)  # evaluation renders so far: (samples traced, samples decoded)
+        self._eval_samples: PackedSamples | None = None
 
     # ------------------------------------------------------------------ pose / frames
     @property
@@ -225,45 +228,90 @@ class SubMap:
         return render_packed(occ, rgb, samples.t.reshape(-1), samples.sample_ray_id(), samples.hits.n_rays)
 
     def _render_samples_eval(self, samples: PackedSamples) -> RayRender:
-        """No-grad rendering: occupancy for every sample, colour only where the weight matters."""
+        """No-grad rendering: colour only where the weight matters; with
+        ``OctreeConfig.render_min_transmittance`` > 0 rays stop once their transmittance is spent
+        (:func:`render_hits_early_stop`), else occupancy is decoded for every sample."""
+        stop = self.octree_cfg.render_min_transmittance
+        if stop > 0:
+            out, st = render_hits_early_stop(self._decode_hits, samples.t, samples.hits.ray_id, samples.hits.n_rays,
+                                             min_transmittance=stop)
+            self.render_work = (self.render_work[0] + st.traced, self.render_work[1] + st.decoded)
+            return out
         z = self.features.interpolate(samples.hits.voxel, samples.u)
         z = z.reshape(-1, z.shape[-1])
         occ = self.decoders.occupancy(z)
+        self.render_work = (self.render_work[0] + occ.numel(), self.render_work[1] + occ.numel())
         return render_packed_lazy_color(occ, lambda idx: self.decoders.color(z.index_select(0, idx)),
                                         samples.t.reshape(-1), samples.sample_ray_id(), samples.hits.n_rays)
+
+    def _decode_hits(self, hit_idx: torch.Tensor):
+        """Occupancy (n, K) of the samples of hits ``hit_idx`` of the current samples and a colour
+        function of flat indices into that block (see :func:`render_hits_early_stop`)."""
+        smp = self._eval_samples
+        z = self.features.interpolate(smp.hits.voxel.index_select(0, hit_idx), smp.u.index_select(0, hit_idx))
+        z = z.reshape(-1, z.shape[-1])
+        occ = self.decoders.occupancy(z).reshape(hit_idx.numel(), -1)
+        return occ, lambda idx: self.decoders.color(z.index_select(0, idx))
+
+    def _render_samples_train(self, samples: PackedSamples) -> tuple[RayRender, int]:
+        """Differentiable rendering for training; returns (render, samples decoded with grad).
+        With ``TrainConfig.skip_weight`` > 0 a no-grad pass decodes occupancy for every sample and
+        the gradient pass (interpolation + both decoders) runs only on samples whose weight exceeds
+        it (:func:`render_packed_skip`); else every sample is decoded with gradient."""
+        eps = self.train_cfg.skip_weight
+        if eps <= 0:
+            return self._render_samples(samples), samples.n_samples
+        hits, k = samples.hits, samples.t.shape[1]
+        ray_id, t = samples.sample_ray_id(), samples.t.reshape(-1)
+        with torch.no_grad():
+            z0 = self.features.interpolate(hits.voxel, samples.u)
+            occ0 = self.decoders.occupancy(z0.reshape(-1, z0.shape[-1]))
+            w0 = exclusive_transmittance(occ0, ray_id, hits.n_rays) * occ0
+            keep = torch.nonzero(w0 > eps).squeeze(1)
+            hit_of = torch.div(keep, k, rounding_mode="floor")
+            hit_keep, local_hit = torch.unique_consecutive(hit_of, return_inverse=True)
+            local = local_hit * k + (keep - hit_of * k)
+        z = self.features.interpolate(hits.voxel.index_select(0, hit_keep), samples.u.index_select(0, hit_keep))
+        z = z.reshape(-1, z.shape[-1]).index_select(0, local)
+        fn = self._decoders_fn if self._decoders_fn is not None else self.decoders
+        occ_k, rgb_k = fn(z)
+        return render_packed_skip(occ0, t, ray_id, hits.n_rays, keep, occ_k, rgb_k), int(keep.numel())
 
     # ------------------------------------------------------------------ training
     def train_step(self, batch: RayBatch) -> dict:
         """One iteration: trace + render + loss + backward + Adam step. Returns stats."""
         opt = self._optimizer()
         samples = self._trace(batch.origins, batch.dirs, batch.depth, jitter=True)
-        out = self._render_samples(samples)
+        out, n_grad = self._render_samples_train(samples)
         loss, parts = mapping_loss(out.rgb, out.depth, batch.rgb, batch.depth, self.train_cfg.lambda_color)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         self.n_iters += 1
-        spr = samples.n_samples / max(1, batch.origins.shape[0])
-        return {"loss": float(loss.detach()), "samples_per_ray": spr, **parts}
+        n = max(1, batch.origins.shape[0])
+        return {"loss": float(loss.detach()), "samples_per_ray": samples.n_samples / n,
+                "grad_samples_per_ray": n_grad / n, **parts}
 
     def train(self, iters: int, window_ids: list[int] | None = None, n_rays: int | None = None) -> dict:
         """``iters`` iterations on ``n_rays`` (default TrainConfig.rays_per_iter) rays per iteration
         from the window (default :meth:`default_window`). Returns {'loss': [...], 'ms': [...],
-        'samples_per_ray': [...], 'window': ids}."""
+        'samples_per_ray': [...] (traced), 'grad_samples_per_ray': [...] (decoded with gradient),
+        'window': ids}."""
         window = list(window_ids) if window_ids is not None else self.default_window()
         n_rays = n_rays or self.train_cfg.rays_per_iter
-        losses, ms, spr = [], [], []
+        losses, ms, spr, gspr = [], [], [], []
         if not window or iters <= 0:
-            return {"loss": losses, "ms": ms, "samples_per_ray": spr, "window": window}
+            return {"loss": losses, "ms": ms, "samples_per_ray": spr, "grad_samples_per_ray": gspr, "window": window}
         for _ in range(iters):
             t0 = time.perf_counter()
             st = self.train_step(self.sample_rays(window, n_rays))
             ms.append((time.perf_counter() - t0) * 1e3)
             losses.append(st["loss"])
             spr.append(st["samples_per_ray"])
+            gspr.append(st["grad_samples_per_ray"])
         self.loss_log += losses
         self.samples_per_ray_log += spr
-        return {"loss": losses, "ms": ms, "samples_per_ray": spr, "window": window}
+        return {"loss": losses, "ms": ms, "samples_per_ray": spr, "grad_samples_per_ray": gspr, "window": window}
 
     # ------------------------------------------------------------------ rendering
     @torch.no_grad()
@@ -285,7 +333,9 @@ class SubMap:
         for s in range(0, origins.shape[0], chunk):
             o, d = origins[s:s + chunk], dirs[s:s + chunk]
             smp = self._trace(o, d, None, jitter=False, near=near, far=far)
+            self._eval_samples = smp
             outs.append(self._render_samples_eval(smp))
+            self._eval_samples = None
         if not outs:
             z = torch.zeros(0, device=self.device)
             return RayRender(z, z.reshape(0, 3), z, z, z.long(), z)

@@ -7,6 +7,7 @@ sigma^2 = mean_i o_i (1 - o_i) over the ray's samples, 0.25 for rays without sam
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -79,3 +80,108 @@ def render_packed_lazy_color(occ: torch.Tensor, color_fn: Callable[[torch.Tensor
     if keep.numel():
         col.index_add_(0, ray_id.index_select(0, keep), w.index_select(0, keep)[:, None] * color_fn(keep))
     return RayRender(depth, col, acc, unc, counts, w[:0])
+
+
+def _segment_sum(x: torch.Tensor, ray_id: torch.Tensor, n_rays: int) -> torch.Tensor:
+    return x.new_zeros(n_rays).index_add_(0, ray_id, x)
+
+
+def render_packed_skip(occ_all: torch.Tensor, t: torch.Tensor, ray_id: torch.Tensor, n_rays: int, keep: torch.Tensor,
+                       occ_keep: torch.Tensor, rgb_keep: torch.Tensor, eps: float = 1e-6) -> RayRender:
+    """Training form of :func:`render_packed` with weight-based sample skipping.
+
+    ``occ_all`` (S,): occupancies of every sample from a no-grad pass; ``keep`` (K,) sorted sample
+    indices (those with weight above a threshold); ``occ_keep`` (K,), ``rgb_keep`` (K, 3): the
+    differentiable decodes at those samples (same values as ``occ_all[keep]``).
+
+    Forward: transmittance, weights, depth and acc are those of the full render (the skipped
+    samples enter as constants); colour sums only the kept samples, so each channel differs from
+    the full sum by at most the skipped weight. Backward: exact for the kept samples' occupancy
+    (including their effect on the transmittance of every later sample, skipped or not) and
+    colour; the skipped samples' own occupancy and colour get no gradient. Since
+    d w_i / d logit(o_i) = o_i (1 - o_i) T_i <= w_i, what is lost is bounded by the skipped weights.
+    ``weights`` (S,) is detached.
+    """
+    occ_all = occ_all.detach()
+    t_all = exclusive_transmittance(occ_all, ray_id, n_rays)
+    w_all = t_all * occ_all
+    # value from the full pass, gradient through the kept samples' factors (1 - o_j), j < i
+    log1m = torch.zeros(occ_all.shape[0], dtype=torch.float64, device=occ_all.device)
+    log1m = log1m.index_put((keep,), torch.log1p(-occ_keep.clamp(max=1.0 - eps)).double())
+    excl = torch.cumsum(log1m, 0) - log1m
+    _, starts = segment_starts(ray_id, n_rays)
+    e = (excl - excl.index_select(0, starts).index_select(0, ray_id)).to(occ_keep.dtype)
+    w = t_all * torch.exp(e - e.detach()) * occ_all.index_put((keep,), occ_keep)
+    depth = _segment_sum(w * t, ray_id, n_rays)
+    acc = _segment_sum(w, ray_id, n_rays)
+    col = occ_keep.new_zeros(n_rays, 3).index_add(0, ray_id.index_select(0, keep), w.index_select(0, keep)[:, None] * rgb_keep)
+    counts = torch.bincount(ray_id, minlength=n_rays)
+    var_sum = _segment_sum(occ_all * (1 - occ_all), ray_id, n_rays)
+    unc = torch.where(counts > 0, var_sum / counts.clamp(min=1).to(var_sum.dtype), torch.full_like(var_sum, EMPTY_VARIANCE))
+    return RayRender(depth, col, acc, unc, counts, w_all)
+
+
+@dataclass(frozen=True)
+class EarlyStopStats:
+    """Work of an early-terminated render: samples traced and samples decoded (occupancy) / coloured."""
+
+    traced: int
+    decoded: int
+    coloured: int
+
+
+def render_hits_early_stop(decode: Callable[[torch.Tensor], tuple[torch.Tensor, Callable[[torch.Tensor], torch.Tensor]]],
+                           t: torch.Tensor, hit_ray: torch.Tensor, n_rays: int, min_transmittance: float = 1e-4,
+                           min_weight: float = 1e-6, first_hits: int = 4) -> tuple[RayRender, EarlyStopStats]:
+    """No-grad rendering with early ray termination over ray-grouped voxel hits.
+
+    t: (H, K) sample depths of H hits (grouped by ray, front to back), hit_ray: (H,) ray of each
+    hit. ``decode(hit_idx)`` returns the occupancies (n, K) of those hits and a colour function of
+    flat sample indices into that (n * K) block. Hits are decoded in rounds of growing size
+    (``first_hits``, then doubling) per ray; a ray stops once its transmittance is below
+    ``min_transmittance``, so the weight left undecoded is below it: depth differs from the full
+    render by at most ``min_transmittance * t_max``, acc and each colour channel by at most
+    ``min_transmittance`` plus, for colour, the skipped weights ``<= min_weight`` each.
+    Uncertainty sigma^2 is the mean o (1 - o) over the samples decoded (the ray up to where it
+    stops; 0.25 without samples). ``weights`` is returned empty.
+    """
+    dev = t.device
+    h, k = t.shape
+    counts, starts = segment_starts(hit_ray, n_rays)
+    rank = torch.arange(h, device=dev) - starts.index_select(0, hit_ray)
+    log_t = torch.zeros(n_rays, dtype=torch.float64, device=dev)
+    log_min = math.log(min_transmittance) if min_transmittance > 0 else -math.inf  # 0: never stop
+    depth = t.new_zeros(n_rays)
+    acc, var_sum, n_dec = t.new_zeros(n_rays), t.new_zeros(n_rays), t.new_zeros(n_rays)
+    col = t.new_zeros(n_rays, 3)
+    decoded = coloured = 0
+    lo, step = 0, max(1, first_hits)
+    max_count = int(counts.max()) if n_rays else 0
+    while lo < max_count:
+        active = log_t > log_min
+        sel = torch.nonzero((rank >= lo) & (rank < lo + step) & active.index_select(0, hit_ray)).squeeze(1)
+        lo, step = lo + step, step * 2
+        if sel.numel() == 0:
+            continue
+        occ, color_fn = decode(sel)
+        occ = occ.reshape(-1)
+        ray = hit_ray.index_select(0, sel).repeat_interleave(k)
+        tt = t.index_select(0, sel).reshape(-1)
+        log1m = torch.log1p(-occ.clamp(max=1.0 - 1e-6)).double()
+        incl = torch.cumsum(log1m, 0)
+        excl = incl - log1m
+        _, st = segment_starts(ray, n_rays)
+        w = torch.exp(excl - excl[st[ray]] + log_t.index_select(0, ray)).to(occ.dtype) * occ
+        log_t.index_add_(0, ray, log1m)
+        depth.index_add_(0, ray, w * tt)
+        acc.index_add_(0, ray, w)
+        var_sum.index_add_(0, ray, occ * (1 - occ))
+        n_dec.index_add_(0, ray, torch.ones_like(occ))
+        keep = torch.nonzero(w > min_weight).squeeze(1)
+        if keep.numel():
+            col.index_add_(0, ray.index_select(0, keep), w.index_select(0, keep)[:, None] * color_fn(keep))
+        decoded += occ.numel()
+        coloured += keep.numel()
+    unc = torch.where(n_dec > 0, var_sum / n_dec.clamp(min=1), torch.full_like(var_sum, EMPTY_VARIANCE))
+    out = RayRender(depth, col, acc, unc, counts * k, depth[:0])
+    return out, EarlyStopStats(h * k, decoded, coloured)
