@@ -149,6 +149,9 @@ class SubmapConfig:
     ft_iters_per_step: int = 10  # at most this many fine-tuning iterations after each new keyframe
 
 
+PRECISIONS = ("fp32", "bf16")
+
+
 @dataclass
 class MapperConfig:
     kind: str = "none"  # none | octree | ngel
@@ -157,6 +160,7 @@ class MapperConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
     submaps: SubmapConfig = field(default_factory=SubmapConfig)
     ablations: list[str] = field(default_factory=list)
+    precision: str = "fp32"  # fp32 | bf16: decoder matmuls under torch.autocast (features, Adam state stay fp32)
 
 
 @dataclass

@@ -155,3 +155,19 @@ def test_early_terminated_render_matches_full_render():
     assert np.abs(fast.rgb - full.rgb).max() < 1.1e-4 + 1e-6 * 2000
     assert (fast.uncertainty <= 0.25 + 1e-6).all()
     assert np.array_equal(fast.uncertainty == 0.25, full.uncertainty == 0.25)
+
+
+def test_bf16_precision_trains_and_renders_close_to_fp32():
+    from ngel.config import ConfigError
+
+    with pytest.raises(ConfigError, match="mapper.precision"):
+        SubMap(pose(), precision="fp16")
+    ref, bf = make_submap(), make_submap()
+    bf.precision = "bf16"
+    ref.train(40)
+    bf.train(40)
+    assert bf.features.weight.dtype == torch.float32 and all(p.dtype == torch.float32 for p in bf.decoders.parameters())
+    c2w = pose(0.0, 0.01, 0.0)
+    e_ref, _ = depth_err(ref, c2w)
+    e_bf, r = depth_err(bf, c2w)
+    assert r.depth.dtype == np.float32 and e_bf < 0.01 and abs(e_bf - e_ref) < 0.005

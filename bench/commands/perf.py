@@ -1,4 +1,5 @@
-"""``bench perf mapping``: time one mapping iteration of the octree sub-map on a real scene."""
+"""``bench perf mapping|render|quality``: mapping-iteration time, render time per view, quality of
+one sub-map; ``--against REV`` runs mapping/render for REV too, interleaved, and prints the ratio."""
 from __future__ import annotations
 
 import argparse
@@ -6,19 +7,27 @@ import json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("perf", help="micro-benchmarks (mapping iteration time, map size)")
-    p.add_argument("what", choices=["mapping", "quality"], help="mapping: iteration time; quality: 7-Scenes depth L1 / PSNR")
+    p = sub.add_parser("perf", help="micro-benchmarks (mapping iteration time, render time, map size)")
+    p.add_argument("what", choices=["mapping", "render", "quality"],
+                   help="mapping: iteration time; render: ms per full view of one trained sub-map; quality: depth L1 / PSNR")
     p.add_argument("--rays", type=int, default=None, help="rays per iteration M (mapping default 1000, quality default TrainConfig)")
     p.add_argument("--scene", default=None, help="scene name (e.g. 7scenes/redkitchen, the default; its config applies) or a dataset folder")
-    p.add_argument("--iters", type=int, default=20)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="dataset.* override of the scene config (e.g. dataset.path=/data/7scenes-redkitchen); "
+                        "train.*/octree.*/decoder.* fields and mapper.precision of the benchmarked sub-map (e.g. train.skip_weight=0)")
+    p.add_argument("--iters", type=int, default=20, help="mapping: timed iterations; render: timed views (default 3)")
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch default)")
     p.add_argument("--compile", action="store_true", help="torch.compile the per-sample network part")
     p.add_argument("--frames", type=int, default=300, help="frames to build the map from (every 10th a keyframe)")
+    p.add_argument("--build-iters", type=int, default=10, help="mapping/render: training iterations (M = 1000) after each keyframe of the build")
     p.add_argument("--truncation", type=float, default=None, help="override OctreeConfig.truncation [m]")
     p.add_argument("--far-margin", type=float, default=None, help="override OctreeConfig.train_far_margin [m]")
     p.add_argument("--no-flush-denormal", action="store_true")
-    p.add_argument("--profile", default=None, help="write a torch.profiler table to this file")
+    p.add_argument("--profile", default=None, help="mapping: write a torch.profiler table to this file")
+    p.add_argument("--against", default=None, metavar="REV",
+                   help="mapping/render: also run REV (git archive to a temp folder), interleaved; print both and the ratio")
+    p.add_argument("--rounds", type=int, default=3, help="--against: interleaved blocks per checkout")
     p.add_argument("--iters-per-kf", type=int, default=None, help="quality: iterations per keyframe")
     p.add_argument("--final-iters", type=int, default=0, help="quality: extra iterations on all keyframes")
     p.add_argument("--stride", type=int, default=2, help="quality: render every n-th pixel")
@@ -27,23 +36,46 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bench.perf import perf_mapping, quality
+    from bench import perf
 
     if args.what == "quality":
-        res = quality(scene=args.scene, frames=args.frames, iters_per_kf=args.iters_per_kf, rays=args.rays,
-                      final_iters=args.final_iters, stride=args.stride, threads=args.threads, truncation=args.truncation)
+        res = perf.quality(scene=args.scene, frames=args.frames, iters_per_kf=args.iters_per_kf, rays=args.rays,
+                           final_iters=args.final_iters, stride=args.stride, threads=args.threads, truncation=args.truncation)
         print(json.dumps(res))
         _save(args, res)
         return 0
-    res = perf_mapping(scene=args.scene, rays=args.rays or 1000, iters=args.iters, warmup=args.warmup, threads=args.threads,
-                       compile=args.compile, frames=args.frames, truncation=args.truncation,
-                       flush_denormal=not args.no_flush_denormal, profile=args.profile, far_margin=args.far_margin)
+    data_sets = [s for s in args.set if s.split("=", 1)[0].startswith("dataset.")]
+    settings = {}
+    for s in args.set:
+        if s not in data_sets:
+            from ngel.config import parse_override
+
+            k, v = parse_override(s)
+            settings[k] = v
+    kw = {"dataset": perf.scene_dataset(args.scene, data_sets), "threads": args.threads, "frames": args.frames,
+          "build_iters": args.build_iters, "settings": settings, "flush_denormal": not args.no_flush_denormal,
+          "truncation": args.truncation, "far_margin": args.far_margin, "compile": args.compile}
+    if args.what == "mapping":
+        kw["rays"] = args.rays or 1000
+    if args.against:
+        iters = args.iters if args.what == "mapping" else min(args.iters, 3)
+        res = perf.against(args.what, args.against, kw, rounds=args.rounds, iters=iters, warmup=min(args.warmup, 1 if args.what == "render" else args.warmup),
+                           log=lambda m: print(m, flush=True))
+        print(json.dumps(res["new"]))
+        print(json.dumps(res["old"]))
+        print(json.dumps({k: v for k, v in res.items() if k not in ("new", "old")}))
+        _save(args, {**res, "rays": kw.get("rays", "na")}, suffix=f"_against_{res['against'][:7]}")
+        return 0
+    if args.what == "render":
+        res = perf.perf_render(views=min(args.iters, 3), warmup=min(args.warmup, 1), **kw)
+    else:
+        res = perf.perf_mapping(iters=args.iters, warmup=args.warmup, profile=args.profile, **kw)
     print(json.dumps(res))
     _save(args, res)
     return 0
 
 
-def _save(args: argparse.Namespace, res: dict) -> None:
+def _save(args: argparse.Namespace, res: dict, suffix: str = "") -> None:
     """Keep the measurement for ``bench table runtime`` (tables are built only from saved results)."""
     import datetime
     import platform
@@ -52,6 +84,7 @@ def _save(args: argparse.Namespace, res: dict) -> None:
     from bench import io
     from bench.runner import REPO
 
-    out = Path(args.out) if args.out else REPO / "results" / "perf" / f"{args.what}_rays{res.get('rays', 'na')}.json"
+    name = f"{args.what}_rays{res.get('rays', 'na')}{suffix}.json" if args.what != "render" else f"render{suffix}.json"
+    out = Path(args.out) if args.out else REPO / "results" / "perf" / name
     io.write_json(out, {**res, "command": "bench perf " + args.what, "machine": f"{platform.machine()} CPU, "
                         f"{__import__('os').cpu_count()} cores", "date": datetime.datetime.now().isoformat(timespec="seconds")})

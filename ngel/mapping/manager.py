@@ -85,7 +85,7 @@ class SubmapManager:
 
     def _new_submap(self, kf: Keyframe) -> int:
         sm = SubMap(kf.pose, self.cfg.octree, self.cfg.decoder, self.cfg.train, device=self.device,
-                    seed=self.seed + len(self.submaps))
+                    seed=self.seed + len(self.submaps), precision=self.cfg.precision)
         self.submaps.append(sm)
         self.anchors.append(kf.kf_id)
         self.generations.append(kf.map_generation)

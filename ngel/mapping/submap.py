@@ -8,13 +8,14 @@ camera-to-world 4x4 (float64). Keyframe poses are stored relative to the anchor
 """
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from ngel.config import DecoderConfig, OctreeConfig, TrainConfig
+from ngel.config import PRECISIONS, ConfigError, DecoderConfig, OctreeConfig, TrainConfig
 from ngel.geometry import se3
 from ngel.geometry.camera import backproject
 from ngel.mapping.decoders import Decoders
@@ -55,7 +56,11 @@ class SubMap:
     """Octree + corner features + decoders + keyframes (relative poses); see module docstring."""
 
     def __init__(self, pose: np.ndarray, octree: OctreeConfig | None = None, decoder: DecoderConfig | None = None,
-                 train: TrainConfig | None = None, device: torch.device | str = "cpu", seed: int = 0) -> None:
+                 train: TrainConfig | None = None, device: torch.device | str = "cpu", seed: int = 0,
+                 precision: str = "fp32") -> None:
+        if precision not in PRECISIONS:
+            raise ConfigError(f"mapper.precision must be one of {'|'.join(PRECISIONS)}, got {precision!r}")
+        self.precision = precision  # decoders' matmuls (features, parameters and Adam state stay fp32)
         self.octree_cfg = octree or OctreeConfig()
         self.decoder_cfg = decoder or DecoderConfig()
         self.train_cfg = train or TrainConfig()
@@ -217,11 +222,29 @@ class SubMap:
         """``torch.compile`` the per-sample decoders (dynamic shapes; first call compiles)."""
         self._decoders_fn = torch.compile(self.decoders, dynamic=True, **kwargs)
 
+    def _autocast(self):
+        """bf16 autocast for the decoders when ``precision == 'bf16'`` (outputs are cast back to fp32)."""
+        if self.precision == "bf16":
+            return torch.autocast(self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    def _occupancy(self, z: torch.Tensor) -> torch.Tensor:
+        with self._autocast():
+            return self.decoders.occupancy(z).float()
+
+    def _color(self, z: torch.Tensor) -> torch.Tensor:
+        with self._autocast():
+            return self.decoders.color(z).float()
+
     def _decode(self, samples: PackedSamples) -> tuple[torch.Tensor, torch.Tensor]:
         z = self.features.interpolate(samples.hits.voxel, samples.u)  # (H, K, F)
+        return self._decode_z(z.reshape(-1, z.shape[-1]))
+
+    def _decode_z(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         fn = self._decoders_fn if self._decoders_fn is not None else self.decoders
-        occ, rgb = fn(z.reshape(-1, z.shape[-1]))
-        return occ, rgb
+        with self._autocast():
+            occ, rgb = fn(z)
+        return occ.float(), rgb.float()
 
     def _render_samples(self, samples: PackedSamples) -> RayRender:
         occ, rgb = self._decode(samples)
@@ -239,9 +262,9 @@ class SubMap:
             return out
         z = self.features.interpolate(samples.hits.voxel, samples.u)
         z = z.reshape(-1, z.shape[-1])
-        occ = self.decoders.occupancy(z)
+        occ = self._occupancy(z)
         self.render_work = (self.render_work[0] + occ.numel(), self.render_work[1] + occ.numel())
-        return render_packed_lazy_color(occ, lambda idx: self.decoders.color(z.index_select(0, idx)),
+        return render_packed_lazy_color(occ, lambda idx: self._color(z.index_select(0, idx)),
                                         samples.t.reshape(-1), samples.sample_ray_id(), samples.hits.n_rays)
 
     def _decode_hits(self, hit_idx: torch.Tensor):
@@ -250,8 +273,8 @@ class SubMap:
         smp = self._eval_samples
         z = self.features.interpolate(smp.hits.voxel.index_select(0, hit_idx), smp.u.index_select(0, hit_idx))
         z = z.reshape(-1, z.shape[-1])
-        occ = self.decoders.occupancy(z).reshape(hit_idx.numel(), -1)
-        return occ, lambda idx: self.decoders.color(z.index_select(0, idx))
+        occ = self._occupancy(z).reshape(hit_idx.numel(), -1)
+        return occ, lambda idx: self._color(z.index_select(0, idx))
 
     def _render_samples_train(self, samples: PackedSamples) -> tuple[RayRender, int]:
         """Differentiable rendering for training; returns (render, samples decoded with grad).
@@ -265,16 +288,14 @@ class SubMap:
         ray_id, t = samples.sample_ray_id(), samples.t.reshape(-1)
         with torch.no_grad():
             z0 = self.features.interpolate(hits.voxel, samples.u)
-            occ0 = self.decoders.occupancy(z0.reshape(-1, z0.shape[-1]))
+            occ0 = self._occupancy(z0.reshape(-1, z0.shape[-1]))
             w0 = exclusive_transmittance(occ0, ray_id, hits.n_rays) * occ0
             keep = torch.nonzero(w0 > eps).squeeze(1)
             hit_of = torch.div(keep, k, rounding_mode="floor")
             hit_keep, local_hit = torch.unique_consecutive(hit_of, return_inverse=True)
             local = local_hit * k + (keep - hit_of * k)
         z = self.features.interpolate(hits.voxel.index_select(0, hit_keep), samples.u.index_select(0, hit_keep))
-        z = z.reshape(-1, z.shape[-1]).index_select(0, local)
-        fn = self._decoders_fn if self._decoders_fn is not None else self.decoders
-        occ_k, rgb_k = fn(z)
+        occ_k, rgb_k = self._decode_z(z.reshape(-1, z.shape[-1]).index_select(0, local))
         return render_packed_skip(occ0, t, ray_id, hits.n_rays, keep, occ_k, rgb_k), int(keep.numel())
 
     # ------------------------------------------------------------------ training
