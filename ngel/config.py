@@ -118,7 +118,7 @@ class OctreeConfig:
     max_points_per_frame: int = 20000
     feature_init_std: float = 0.01  # std of the normal init of new corner features
     train_far_margin: float = 0.1  # >0: training rays stop at observed depth + this [m] (occluded voxels skipped)
-    render_min_transmittance: float = 1e-4  # >0: evaluation renders stop a ray once its transmittance is below this
+    render_min_transmittance: float = 0.0  # >0: evaluation renders stop a ray once its transmittance is below this (off: did not pay, see README)
 
 
 @dataclass

@@ -79,3 +79,23 @@ def test_empty_octree_and_no_rays():
     d = torch.tensor([[0.0, 0.0, 1.0]]).expand(4, 3)
     h = traverse(oc, o, d, torch.zeros(4), torch.ones(4))
     assert h.ray_id.numel() == 0 and h.n_rays == 4
+
+
+def test_windows_tile_the_full_traversal_exactly():
+    from ngel.render.sampling import traverse_window
+
+    g = torch.Generator().manual_seed(3)
+    oc = Octree(2.56, 0.04, "cpu")
+    oc.insert(torch.rand(3000, 3, generator=g) * 1.6 - 0.8)
+    o = torch.zeros(200, 3) + torch.tensor([0.0, 0.0, -1.1])
+    d = torch.nn.functional.normalize(torch.randn(200, 3, generator=g) * 0.3 + torch.tensor([0.0, 0.0, 1.0]), dim=1)
+    near, far = 0.01, 5.0
+    full = traverse(oc, o, d, torch.full((200,), near), torch.full((200,), far))
+    parts, a, b = [], near, 0.5
+    while a < far:
+        parts.append(traverse_window(oc, o, d, a, b, near, far))
+        a, b = b, b * 2
+    got = sorted((int(r), int(v), float(ti), float(to)) for p in parts
+                 for r, v, ti, to in zip(p.ray_id, p.voxel, p.t_in, p.t_out))
+    want = sorted(zip(full.ray_id.tolist(), full.voxel.tolist(), full.t_in.tolist(), full.t_out.tolist()))
+    assert len(want) > 300 and got == want

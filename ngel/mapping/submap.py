@@ -22,8 +22,8 @@ from ngel.mapping.decoders import Decoders
 from ngel.mapping.losses import mapping_loss
 from ngel.octree.features import CornerFeatures
 from ngel.octree.octree import Octree
-from ngel.render.sampling import PackedSamples, VoxelHits, sample_in_voxels, traverse
-from ngel.render.volume import (EMPTY_VARIANCE, RayRender, exclusive_transmittance, render_hits_early_stop, render_packed,
+from ngel.render.sampling import PackedSamples, VoxelHits, sample_in_voxels, traverse, traverse_window
+from ngel.render.volume import (EMPTY_VARIANCE, EarlyStopAccumulator, RayRender, exclusive_transmittance, render_packed,
                                 render_packed_lazy_color, render_packed_skip)
 from ngel.types import Frame, Intrinsics, Mesh, RenderOutput
 
@@ -81,7 +81,6 @@ class SubMap:
         self.loss_log: list[float] = []
         self.samples_per_ray_log: list[float] = []
         self.render_work = (0, 0)  # evaluation renders so far: (samples traced, samples decoded)
-        self._eval_samples: PackedSamples | None = None
 
     # ------------------------------------------------------------------ pose / frames
     @property
@@ -251,15 +250,8 @@ class SubMap:
         return render_packed(occ, rgb, samples.t.reshape(-1), samples.sample_ray_id(), samples.hits.n_rays)
 
     def _render_samples_eval(self, samples: PackedSamples) -> RayRender:
-        """No-grad rendering: colour only where the weight matters; with
-        ``OctreeConfig.render_min_transmittance`` > 0 rays stop once their transmittance is spent
-        (:func:`render_hits_early_stop`), else occupancy is decoded for every sample."""
-        stop = self.octree_cfg.render_min_transmittance
-        if stop > 0:
-            out, st = render_hits_early_stop(self._decode_hits, samples.t, samples.hits.ray_id, samples.hits.n_rays,
-                                             min_transmittance=stop)
-            self.render_work = (self.render_work[0] + st.traced, self.render_work[1] + st.decoded)
-            return out
+        """No-grad rendering of every traced sample: occupancy for all, colour only where the
+        weight matters (:func:`render_packed_lazy_color`)."""
         z = self.features.interpolate(samples.hits.voxel, samples.u)
         z = z.reshape(-1, z.shape[-1])
         occ = self._occupancy(z)
@@ -267,14 +259,33 @@ class SubMap:
         return render_packed_lazy_color(occ, lambda idx: self._color(z.index_select(0, idx)),
                                         samples.t.reshape(-1), samples.sample_ray_id(), samples.hits.n_rays)
 
-    def _decode_hits(self, hit_idx: torch.Tensor):
-        """Occupancy (n, K) of the samples of hits ``hit_idx`` of the current samples and a colour
-        function of flat indices into that block (see :func:`render_hits_early_stop`)."""
-        smp = self._eval_samples
-        z = self.features.interpolate(smp.hits.voxel.index_select(0, hit_idx), smp.u.index_select(0, hit_idx))
-        z = z.reshape(-1, z.shape[-1])
-        occ = self._occupancy(z).reshape(hit_idx.numel(), -1)
-        return occ, lambda idx: self._color(z.index_select(0, idx))
+    def _render_early_stop(self, origins: torch.Tensor, dirs: torch.Tensor, near: float, far: float) -> RayRender:
+        """No-grad rendering with early ray termination: the segment ``[near, far]`` is traced in
+        windows of doubling length (:func:`traverse_window`: the same hits as one traversal) and
+        composited front to back (:class:`EarlyStopAccumulator`); a ray whose transmittance is
+        below ``OctreeConfig.render_min_transmittance`` is neither traced nor decoded further.
+        ``n_samples`` counts the samples traced (those of stopped rays' later windows are not)."""
+        n, k = origins.shape[0], self.octree_cfg.n_points_per_voxel
+        accu = EarlyStopAccumulator(n, self.device, self.octree_cfg.render_min_transmittance)
+        counts = torch.zeros(n, dtype=torch.long, device=self.device)
+        a, b = near, max(near * 2, 0.5)
+        while a < far:
+            rays = torch.nonzero(accu.active()).squeeze(1)
+            if rays.numel() == 0:
+                break
+            o, d = origins.index_select(0, rays), dirs.index_select(0, rays)
+            hits = traverse_window(self.octree, o, d, a, b, near, far)
+            a, b = b, b * 2
+            if hits.ray_id.numel() == 0:
+                continue
+            smp = sample_in_voxels(self.octree, hits, o, d, k, False)
+            z = self.features.interpolate(hits.voxel, smp.u)
+            z = z.reshape(-1, z.shape[-1])
+            ray = rays.index_select(0, hits.ray_id).repeat_interleave(k)
+            counts.index_add_(0, ray, torch.ones_like(ray))
+            accu.add(ray, smp.t.reshape(-1), self._occupancy(z), lambda idx: self._color(z.index_select(0, idx)))
+        self.render_work = (self.render_work[0] + int(counts.sum()), self.render_work[1] + accu.decoded)
+        return accu.result(counts)
 
     def _render_samples_train(self, samples: PackedSamples) -> tuple[RayRender, int]:
         """Differentiable rendering for training; returns (render, samples decoded with grad).
@@ -351,12 +362,13 @@ class SubMap:
         elif frame != "submap":
             raise ValueError(f"frame must be 'world' or 'submap', got {frame!r}")
         outs = []
+        far_ = self.octree.side * 2.0 if far is None else far
         for s in range(0, origins.shape[0], chunk):
             o, d = origins[s:s + chunk], dirs[s:s + chunk]
-            smp = self._trace(o, d, None, jitter=False, near=near, far=far)
-            self._eval_samples = smp
-            outs.append(self._render_samples_eval(smp))
-            self._eval_samples = None
+            if self.octree_cfg.render_min_transmittance > 0:
+                outs.append(self._render_early_stop(o, d, near, far_))
+            else:
+                outs.append(self._render_samples_eval(self._trace(o, d, None, jitter=False, near=near, far=far)))
         if not outs:
             z = torch.zeros(0, device=self.device)
             return RayRender(z, z.reshape(0, 3), z, z, z.long(), z)

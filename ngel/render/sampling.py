@@ -147,3 +147,23 @@ def sample_in_voxels(octree: Octree, hits: VoxelHits, origins: torch.Tensor, dir
     inv = 1.0 / octree.voxel_size
     ut = torch.addcmul(((o - vmin) * inv)[:, :, None], (d * inv)[:, :, None], t[:, None, :])  # (H, 3, K)
     return PackedSamples(hits, t, ut.clamp_(0.0, 1.0).transpose(1, 2))
+
+
+def traverse_window(octree: Octree, origins: torch.Tensor, dirs: torch.Tensor, a: float, b: float, near: float,
+                    far: float) -> VoxelHits:
+    """The hits of :func:`traverse` over ``[near, far]`` whose voxel the ray enters in ``[a, b)``
+    (for the first window, ``a <= near``: also the voxels it starts in), with the same
+    ``t_in``/``t_out`` (bit-identical: the same slab arithmetic), so tracing windows that tile
+    ``[near, far]`` front to back gives every hit of the whole segment exactly once."""
+    n = origins.shape[0]
+    hits = traverse(octree, origins, dirs, torch.full((n,), max(a, near), device=origins.device),
+                    torch.full((n,), min(b, far), device=origins.device))
+    if hits.ray_id.numel() == 0:
+        return hits
+    e_in, e_out = slab(octree.box_min(octree.depth).index_select(0, hits.voxel), octree.level_size(octree.depth),
+                       origins.index_select(0, hits.ray_id), _safe_inv(dirs).index_select(0, hits.ray_id))
+    keep = torch.nonzero(e_in >= a).squeeze(1) if a > near else None
+    t_in, t_out = torch.clamp(e_in, min=near), torch.clamp(e_out, max=far)
+    if keep is not None:
+        return VoxelHits(hits.ray_id[keep], hits.voxel[keep], t_in[keep], t_out[keep], n)
+    return VoxelHits(hits.ray_id, hits.voxel, t_in, t_out, n)

@@ -110,7 +110,7 @@ def render_packed_skip(occ_all: torch.Tensor, t: torch.Tensor, ray_id: torch.Ten
     log1m = log1m.index_put((keep,), torch.log1p(-occ_keep.clamp(max=1.0 - eps)).double())
     excl = torch.cumsum(log1m, 0) - log1m
     _, starts = segment_starts(ray_id, n_rays)
-    e = (excl - excl.index_select(0, starts).index_select(0, ray_id)).to(occ_keep.dtype)
+    e = (excl - excl.index_select(0, starts.index_select(0, ray_id))).to(occ_keep.dtype)
     w = t_all * torch.exp(e - e.detach()) * occ_all.index_put((keep,), occ_keep)
     depth = _segment_sum(w * t, ray_id, n_rays)
     acc = _segment_sum(w, ray_id, n_rays)
@@ -130,9 +130,58 @@ class EarlyStopStats:
     coloured: int
 
 
+class EarlyStopAccumulator:
+    """Front-to-back compositing of R rays in pieces, for early ray termination (no grad).
+
+    Each :meth:`add` takes the next samples of some rays (packed, ray-contiguous, sorted by depth,
+    all behind every sample added before for those rays), composites them with the
+    transmittance carried per ray and accumulates depth, acc, colour (decoded only for weights
+    above ``min_weight``) and the o (1 - o) sum of the uncertainty. :meth:`active` says which
+    rays still have transmittance above ``min_transmittance``.
+    """
+
+    def __init__(self, n_rays: int, device: torch.device | str, min_transmittance: float = 1e-4,
+                 min_weight: float = 1e-6) -> None:
+        self.n_rays, self.min_weight = n_rays, min_weight
+        self.log_min = math.log(min_transmittance) if min_transmittance > 0 else -math.inf  # 0: never stop
+        self.log_t = torch.zeros(n_rays, dtype=torch.float64, device=device)
+        z = torch.zeros(n_rays, device=device)
+        self.depth, self.acc, self.var_sum, self.n_dec = z, z.clone(), z.clone(), z.clone()
+        self.col = torch.zeros(n_rays, 3, device=device)
+        self.decoded = self.coloured = 0
+
+    def active(self) -> torch.Tensor:
+        """(R,) bool: rays whose transmittance is still above the threshold."""
+        return self.log_t > self.log_min
+
+    def add(self, ray: torch.Tensor, t: torch.Tensor, occ: torch.Tensor, color_fn: Callable[[torch.Tensor], torch.Tensor]) -> None:
+        """ray (S,) int64 in [0, R), t (S,) depths, occ (S,); ``color_fn(idx)`` -> (len(idx), 3)."""
+        if ray.numel() == 0:
+            return
+        log1m = torch.log1p(-occ.clamp(max=1.0 - 1e-6)).double()
+        excl = torch.cumsum(log1m, 0) - log1m
+        _, st = segment_starts(ray, self.n_rays)
+        w = torch.exp(excl - excl.index_select(0, st.index_select(0, ray)) + self.log_t.index_select(0, ray)).to(occ.dtype) * occ
+        self.log_t.index_add_(0, ray, log1m)
+        self.depth.index_add_(0, ray, w * t)
+        self.acc.index_add_(0, ray, w)
+        self.var_sum.index_add_(0, ray, occ * (1 - occ))
+        self.n_dec.index_add_(0, ray, torch.ones_like(occ))
+        keep = torch.nonzero(w > self.min_weight).squeeze(1)
+        if keep.numel():
+            self.col.index_add_(0, ray.index_select(0, keep), w.index_select(0, keep)[:, None] * color_fn(keep))
+        self.decoded += occ.numel()
+        self.coloured += keep.numel()
+
+    def result(self, n_samples: torch.Tensor) -> RayRender:
+        """The per-ray render; ``n_samples`` (R,): samples traced per ray (reported as is)."""
+        unc = torch.where(self.n_dec > 0, self.var_sum / self.n_dec.clamp(min=1), torch.full_like(self.var_sum, EMPTY_VARIANCE))
+        return RayRender(self.depth, self.col, self.acc, unc, n_samples, self.depth[:0])
+
+
 def render_hits_early_stop(decode: Callable[[torch.Tensor], tuple[torch.Tensor, Callable[[torch.Tensor], torch.Tensor]]],
                            t: torch.Tensor, hit_ray: torch.Tensor, n_rays: int, min_transmittance: float = 1e-4,
-                           min_weight: float = 1e-6, first_hits: int = 4) -> tuple[RayRender, EarlyStopStats]:
+                           min_weight: float = 1e-6, first_hits: int = 1) -> tuple[RayRender, EarlyStopStats]:
     """No-grad rendering with early ray termination over ray-grouped voxel hits.
 
     t: (H, K) sample depths of H hits (grouped by ray, front to back), hit_ray: (H,) ray of each
@@ -145,43 +194,16 @@ def render_hits_early_stop(decode: Callable[[torch.Tensor], tuple[torch.Tensor, 
     Uncertainty sigma^2 is the mean o (1 - o) over the samples decoded (the ray up to where it
     stops; 0.25 without samples). ``weights`` is returned empty.
     """
-    dev = t.device
     h, k = t.shape
     counts, starts = segment_starts(hit_ray, n_rays)
-    rank = torch.arange(h, device=dev) - starts.index_select(0, hit_ray)
-    log_t = torch.zeros(n_rays, dtype=torch.float64, device=dev)
-    log_min = math.log(min_transmittance) if min_transmittance > 0 else -math.inf  # 0: never stop
-    depth = t.new_zeros(n_rays)
-    acc, var_sum, n_dec = t.new_zeros(n_rays), t.new_zeros(n_rays), t.new_zeros(n_rays)
-    col = t.new_zeros(n_rays, 3)
-    decoded = coloured = 0
+    rank = torch.arange(h, device=t.device) - starts.index_select(0, hit_ray)
+    accu = EarlyStopAccumulator(n_rays, t.device, min_transmittance, min_weight)
     lo, step = 0, max(1, first_hits)
     max_count = int(counts.max()) if n_rays else 0
     while lo < max_count:
-        active = log_t > log_min
-        sel = torch.nonzero((rank >= lo) & (rank < lo + step) & active.index_select(0, hit_ray)).squeeze(1)
+        sel = torch.nonzero((rank >= lo) & (rank < lo + step) & accu.active().index_select(0, hit_ray)).squeeze(1)
         lo, step = lo + step, step * 2
-        if sel.numel() == 0:
-            continue
-        occ, color_fn = decode(sel)
-        occ = occ.reshape(-1)
-        ray = hit_ray.index_select(0, sel).repeat_interleave(k)
-        tt = t.index_select(0, sel).reshape(-1)
-        log1m = torch.log1p(-occ.clamp(max=1.0 - 1e-6)).double()
-        incl = torch.cumsum(log1m, 0)
-        excl = incl - log1m
-        _, st = segment_starts(ray, n_rays)
-        w = torch.exp(excl - excl[st[ray]] + log_t.index_select(0, ray)).to(occ.dtype) * occ
-        log_t.index_add_(0, ray, log1m)
-        depth.index_add_(0, ray, w * tt)
-        acc.index_add_(0, ray, w)
-        var_sum.index_add_(0, ray, occ * (1 - occ))
-        n_dec.index_add_(0, ray, torch.ones_like(occ))
-        keep = torch.nonzero(w > min_weight).squeeze(1)
-        if keep.numel():
-            col.index_add_(0, ray.index_select(0, keep), w.index_select(0, keep)[:, None] * color_fn(keep))
-        decoded += occ.numel()
-        coloured += keep.numel()
-    unc = torch.where(n_dec > 0, var_sum / n_dec.clamp(min=1), torch.full_like(var_sum, EMPTY_VARIANCE))
-    out = RayRender(depth, col, acc, unc, counts * k, depth[:0])
-    return out, EarlyStopStats(h * k, decoded, coloured)
+        if sel.numel():
+            occ, color_fn = decode(sel)
+            accu.add(hit_ray.index_select(0, sel).repeat_interleave(k), t.index_select(0, sel).reshape(-1), occ.reshape(-1), color_fn)
+    return accu.result(counts * k), EarlyStopStats(h * k, accu.decoded, accu.coloured)
