@@ -41,12 +41,15 @@ def exclusive_transmittance(occ: torch.Tensor, ray_id: torch.Tensor, n_rays: int
 
     Computed as exp of a segmented exclusive cumsum of log(1 - o); the global cumsum runs in
     float64 so long packed batches keep precision."""
-    log1m = torch.log1p(-occ.clamp(max=1.0 - eps)).double()
-    incl = torch.cumsum(log1m, 0)
-    excl = incl - log1m
+    return torch.exp(segment_exclusive_cumsum(torch.log1p(-occ.clamp(max=1.0 - eps)), ray_id, n_rays)).to(occ.dtype)
+
+
+def segment_exclusive_cumsum(x: torch.Tensor, ray_id: torch.Tensor, n_rays: int) -> torch.Tensor:
+    """sum_{j<i, same ray} x_j (S,) in float64, for packed ray-contiguous samples (differentiable)."""
+    x = x.double()
+    excl = torch.cumsum(x, 0) - x
     _, starts = segment_starts(ray_id, n_rays)
-    first = excl[starts[ray_id]]
-    return torch.exp(excl - first).to(occ.dtype)
+    return excl - excl.index_select(0, starts.index_select(0, ray_id))
 
 
 def _weights_depth_acc_uncertainty(occ: torch.Tensor, t: torch.Tensor, ray_id: torch.Tensor, n_rays: int):
@@ -108,9 +111,7 @@ def render_packed_skip(occ_all: torch.Tensor, t: torch.Tensor, ray_id: torch.Ten
     # value from the full pass, gradient through the kept samples' factors (1 - o_j), j < i
     log1m = torch.zeros(occ_all.shape[0], dtype=torch.float64, device=occ_all.device)
     log1m = log1m.index_put((keep,), torch.log1p(-occ_keep.clamp(max=1.0 - eps)).double())
-    excl = torch.cumsum(log1m, 0) - log1m
-    _, starts = segment_starts(ray_id, n_rays)
-    e = (excl - excl.index_select(0, starts.index_select(0, ray_id))).to(occ_keep.dtype)
+    e = segment_exclusive_cumsum(log1m, ray_id, n_rays).to(occ_keep.dtype)
     w = t_all * torch.exp(e - e.detach()) * occ_all.index_put((keep,), occ_keep)
     depth = _segment_sum(w * t, ray_id, n_rays)
     acc = _segment_sum(w, ray_id, n_rays)
@@ -159,9 +160,7 @@ class EarlyStopAccumulator:
         if ray.numel() == 0:
             return
         log1m = torch.log1p(-occ.clamp(max=1.0 - 1e-6)).double()
-        excl = torch.cumsum(log1m, 0) - log1m
-        _, st = segment_starts(ray, self.n_rays)
-        w = torch.exp(excl - excl.index_select(0, st.index_select(0, ray)) + self.log_t.index_select(0, ray)).to(occ.dtype) * occ
+        w = torch.exp(segment_exclusive_cumsum(log1m, ray, self.n_rays) + self.log_t.index_select(0, ray)).to(occ.dtype) * occ
         self.log_t.index_add_(0, ray, log1m)
         self.depth.index_add_(0, ray, w * t)
         self.acc.index_add_(0, ray, w)
