@@ -136,6 +136,23 @@ def test_weight_skipping_matches_full_render_and_gradients_on_trained_map():
     assert (g_pruned.norm() / g_full.norm() - 1).abs() < 0.05
 
 
+def test_young_map_uses_the_full_path_and_probes_again():
+    from ngel.mapping import submap as submap_mod
+
+    sm = make_submap()  # untrained: occupancy ~0.5, most samples carry weight
+    batch = sm.sample_rays(sm.keyframe_ids, 200)
+    samples = sm._trace(batch.origins, batch.dirs, batch.depth, jitter=True)
+    _, n1 = sm._render_samples_train(samples)  # probe: measures the kept fraction
+    assert n1 < samples.n_samples and sm._kept_fraction == n1 / samples.n_samples
+    sm._kept_fraction = submap_mod.SKIP_MAX_KEPT + 0.1
+    sm.n_iters = 1
+    _, n2 = sm._render_samples_train(samples)
+    assert n2 == samples.n_samples  # full path, like skip_weight = 0
+    sm.n_iters = submap_mod.SKIP_PROBE_EVERY
+    _, n3 = sm._render_samples_train(samples)
+    assert n3 == n1
+
+
 def test_early_terminated_render_matches_full_render():
     sm = make_submap()
     sm.train(60)

@@ -28,6 +28,10 @@ from ngel.render.volume import (EMPTY_VARIANCE, EarlyStopAccumulator, RayRender,
 from ngel.types import Frame, Intrinsics, Mesh, RenderOutput
 
 
+SKIP_MAX_KEPT = 0.7  # sample skipping is used while at most this fraction of the samples is kept
+SKIP_PROBE_EVERY = 10  # ... and the fraction is re-measured every this many iterations otherwise
+
+
 @dataclass
 class _StoredKeyframe:
     rgb: torch.Tensor  # (H*W, 3) uint8
@@ -81,6 +85,7 @@ class SubMap:
         self.loss_log: list[float] = []
         self.samples_per_ray_log: list[float] = []
         self.render_work = (0, 0)  # evaluation renders so far: (samples traced, samples decoded)
+        self._kept_fraction = 0.0  # samples kept by the last skipping pre-pass / samples traced
 
     # ------------------------------------------------------------------ pose / frames
     @property
@@ -291,9 +296,13 @@ class SubMap:
         """Differentiable rendering for training; returns (render, samples decoded with grad).
         With ``TrainConfig.skip_weight`` > 0 a no-grad pass decodes occupancy for every sample and
         the gradient pass (interpolation + both decoders) runs only on samples whose weight exceeds
-        it (:func:`render_packed_skip`); else every sample is decoded with gradient."""
+        it (:func:`render_packed_skip`); else every sample is decoded with gradient. Skipping pays
+        only when few samples are kept (by operation count the pre-pass is about a sixth of a full iteration's
+        decoder work): while the last measured kept fraction is above ``SKIP_MAX_KEPT`` (a young
+        map, occupancy still ~0.5 everywhere) the full path runs, re-measured every
+        ``SKIP_PROBE_EVERY`` iterations."""
         eps = self.train_cfg.skip_weight
-        if eps <= 0:
+        if eps <= 0 or (self._kept_fraction > SKIP_MAX_KEPT and self.n_iters % SKIP_PROBE_EVERY):
             return self._render_samples(samples), samples.n_samples
         hits, k = samples.hits, samples.t.shape[1]
         ray_id, t = samples.sample_ray_id(), samples.t.reshape(-1)
@@ -302,6 +311,7 @@ class SubMap:
             occ0 = self._occupancy(z0.reshape(-1, z0.shape[-1]))
             w0 = exclusive_transmittance(occ0, ray_id, hits.n_rays) * occ0
             keep = torch.nonzero(w0 > eps).squeeze(1)
+            self._kept_fraction = keep.numel() / max(1, samples.n_samples)
             hit_of = torch.div(keep, k, rounding_mode="floor")
             hit_keep, local_hit = torch.unique_consecutive(hit_of, return_inverse=True)
             local = local_hit * k + (keep - hit_of * k)
