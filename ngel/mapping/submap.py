@@ -297,10 +297,10 @@ class SubMap:
         With ``TrainConfig.skip_weight`` > 0 a no-grad pass decodes occupancy for every sample and
         the gradient pass (interpolation + both decoders) runs only on samples whose weight exceeds
         it (:func:`render_packed_skip`); else every sample is decoded with gradient. Skipping pays
-        only when few samples are kept (by operation count the pre-pass is about a sixth of a full iteration's
-        decoder work): while the last measured kept fraction is above ``SKIP_MAX_KEPT`` (a young
-        map, occupancy still ~0.5 everywhere) the full path runs, re-measured every
-        ``SKIP_PROBE_EVERY`` iterations."""
+        only when few samples are kept (by operation count the pre-pass is about a sixth of a full
+        iteration's decoder work): while the last measured kept fraction is above
+        ``SKIP_MAX_KEPT`` (a young map, occupancy still ~0.5 everywhere) the full path runs,
+        re-measured every ``SKIP_PROBE_EVERY`` iterations."""
         eps = self.train_cfg.skip_weight
         if eps <= 0 or (self._kept_fraction > SKIP_MAX_KEPT and self.n_iters % SKIP_PROBE_EVERY):
             return self._render_samples(samples), samples.n_samples
