@@ -13,6 +13,7 @@ log lines. Python exceptions raised by the tracker in the child are re-raised in
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import multiprocessing as mp
 import os
@@ -25,7 +26,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ngel.types import Frame, Keyframe, TrackResult
+from ngel.types import Frame, TrackResult
 
 
 class TrackerCrashed(RuntimeError):
@@ -200,10 +201,10 @@ class TrackerProcess:
             del self._frames[next(iter(self._frames))]
         res: TrackResult = self._call("track", frame, f"track(frame {frame.index})")
         if res.new_keyframes:  # hand out the caller's own Frame objects, not unpickled copies
-            kfs = tuple(Keyframe(kf.kf_id, self._frames.get(kf.kf_id, kf.frame), kf.pose, kf.covisible)
+            # dataclasses.replace keeps every other field (map_generation, covisible, ...) as sent
+            kfs = tuple(dataclasses.replace(kf, frame=self._frames.get(kf.kf_id, kf.frame))
                         for kf in res.new_keyframes)
-            res = TrackResult(res.frame_index, res.timestamp, res.state, res.pose, kfs, res.pose_update,
-                              res.track_ms, res.n_tracked_points)
+            res = dataclasses.replace(res, new_keyframes=kfs)
         return res
 
     def final_trajectory(self) -> list[tuple[float, np.ndarray]]:
