@@ -8,9 +8,12 @@
 """
 from __future__ import annotations
 
-from bench.errors import BenchError
+import typing
 
-ABLATIONS = ("no-ft", "no-adjust", "no-lms", "single-map", "no-uncertainty")
+from bench.errors import BenchError
+from ngel.config import Ablation
+
+ABLATIONS: tuple[str, ...] = typing.get_args(Ablation)
 
 
 def parse_ablations(text: str | list[str] | None) -> list[str]:

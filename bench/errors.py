@@ -12,9 +12,10 @@ def expected_errors() -> tuple[type[BaseException], ...]:
     from bench.loaders.base import DataError
     from ngel.config import ConfigError
     from ngel.mapping.manager import MapMemoryError
+    from ngel.textfile import TextFileError
     from ngel.tracking.orbslam3 import OrbSlam3Error
     from ngel.tracking.vocab import VocabError
     from ngel.tracking.worker import TrackerCrashed
 
     return (DataError, ConfigError, OutputError, FileNotFoundError, MapMemoryError, OrbSlam3Error, VocabError,
-            TrackerCrashed, BenchError)
+            TrackerCrashed, TextFileError, BenchError)

@@ -23,9 +23,32 @@ class OutputError(OSError):
     """Writing a result failed (disk full, permissions); the previous file, if any, is intact."""
 
 
+def check_out_path(path: str | Path, folder: bool, what: str = "output") -> Path:
+    """Refuse an output path that cannot be one: the empty string (it would mean the current
+    folder), a path below an existing file, a file where a folder is wanted or a folder where a
+    file is wanted. OutputError with one line naming the path; nothing is created."""
+    if str(path).strip() == "":
+        raise OutputError(f"{what} path is empty (give a {'folder' if folder else 'file'} name)")
+    p = Path(path)
+    if not folder and p.name in ("", ".", ".."):
+        raise OutputError(f"{p}: {what} must be a file name, not a folder")
+    for parent in p.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputError(f"{p}: {parent} is a file, not a folder ({what})")
+            break
+    if p.exists() and p.is_dir() != folder:
+        raise OutputError(f"{p}: {what} is an existing {'folder' if p.is_dir() else 'file'}, "
+                          f"expected a {'folder' if folder else 'file'}")
+    return p
+
+
 def _atomic(path: str | Path, write: Callable[[Path], None]) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path = check_out_path(path, folder=False)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"{path}: could not create its folder ({e.strerror or e})") from None
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp creates 0600; results are ordinary files

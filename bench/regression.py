@@ -28,6 +28,7 @@ from typing import Any, Callable
 import yaml
 
 from bench.errors import BenchError
+from ngel.textfile import TextFileError, read_text
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = REPO / "configs" / "regression.yaml"
@@ -102,9 +103,9 @@ def _num(v: Any, where: str) -> float | None:
 def load_cases(path: str | Path = DEFAULT_CONFIG) -> list[Case]:
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise BenchError(f"{path}: regression config not found") from None
+        data = yaml.safe_load(read_text(path, "regression config"))
+    except TextFileError as e:
+        raise BenchError(str(e)) from None
     except yaml.YAMLError as e:
         raise BenchError(f"{path}: invalid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(data, dict) or not isinstance(data.get("cases"), list):

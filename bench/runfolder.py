@@ -55,6 +55,7 @@ import numpy as np
 
 from bench.errors import BenchError
 from bench.io import AppendLog, OutputError, write_bytes, write_image, write_json, write_npy, write_text
+from ngel.textfile import read_text
 
 __all__ = ["AppendLog", "OutputError", "write_bytes", "write_image", "write_json", "write_npy", "write_text"]
 
@@ -243,7 +244,7 @@ def read_tum(path: str | Path) -> np.ndarray:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such trajectory file")
     rows = []
-    for ln, line in enumerate(path.read_text().splitlines(), 1):
+    for ln, line in enumerate(read_text(path, "trajectory").splitlines(), 1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue

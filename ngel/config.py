@@ -12,25 +12,101 @@ import difflib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import yaml
+
+from ngel.textfile import TextFileError, read_text
 
 
 class ConfigError(ValueError):
     """A configuration file or override is invalid; the message is one line naming the key."""
 
 
+# ----------------------------------------------------------------------------- field domains
+# Every numeric field carries its domain in its type (``Annotated[int, Range(...)]``), every choice
+# field is a ``Literal`` (a closed set); both are checked when a config is loaded, so a bad value is
+# refused with the key named instead of failing deep inside torch/OpenCV or being replaced silently.
+
+@dataclass(frozen=True)
+class Range:
+    """Allowed interval of a numeric field: ``lo <= v`` (``lo < v`` when ``lo_open``), ``v <= hi``;
+    ``zero_ok``: 0 is allowed too (a "0 = default/off" field whose other values need ``lo``).
+    Floats must also be finite."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    zero_ok: bool = False
+
+    def describe(self) -> str:
+        parts = []
+        if self.lo is not None:
+            parts.append(f"{'>' if self.lo_open else '>='} {self.lo:g}")
+        if self.hi is not None:
+            parts.append(f"<= {self.hi:g}")
+        text = " and ".join(parts) or "finite"
+        return f"0 or {text}" if self.zero_ok else text
+
+    def ok(self, v: float) -> bool:
+        if v != v or v in (float("inf"), float("-inf")):
+            return False
+        if self.zero_ok and v == 0:
+            return True
+        if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):
+            return False
+        return self.hi is None or v <= self.hi
+
+
+@dataclass(frozen=True)
+class Device:
+    """A torch device string (``cpu``, ``cuda``, ``cuda:N``, ``mps``) that this torch build has."""
+
+
+PosInt = Annotated[int, Range(1)]
+NonNegInt = Annotated[int, Range(0)]
+PosFloat = Annotated[float, Range(0, lo_open=True)]
+NonNegFloat = Annotated[float, Range(0)]
+Fraction = Annotated[float, Range(0, 1)]
+DatasetKind = Literal["replica", "scannet", "tum", "apartment", "7scenes", "synthetic"]
+Ablation = Literal["no-ft", "no-adjust", "no-lms", "single-map", "no-uncertainty"]
+
+
+def check_device(name: str, key: str = "device") -> str:
+    """``name`` if torch can allocate on it here, else ConfigError naming ``key``."""
+    import torch
+
+    try:
+        dev = torch.device(name)
+    except (RuntimeError, TypeError, ValueError):
+        raise ConfigError(f"config key '{key}': '{name}' is not a torch device (cpu, cuda, cuda:N, mps)") from None
+    if dev.type == "cpu":
+        return name
+    if dev.type == "cuda":
+        n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if n == 0:
+            build = "a CPU-only torch build" if torch.version.cuda is None else "no visible CUDA GPU"
+            raise ConfigError(f"config key '{key}': '{name}' is not available ({build}); use cpu")
+        if dev.index is not None and dev.index >= n:
+            raise ConfigError(f"config key '{key}': '{name}' is not available ({n} CUDA device(s))")
+        return name
+    if dev.type == "mps":
+        if not torch.backends.mps.is_available():
+            raise ConfigError(f"config key '{key}': '{name}' is not available in this torch build; use cpu")
+        return name
+    raise ConfigError(f"config key '{key}': device type '{dev.type}' is not supported (cpu, cuda, cuda:N, mps)")
+
+
 @dataclass
 class IntrinsicsConfig:
     """Camera intrinsics in pixels for the image size as stored on disk (before crop/resize)."""
 
-    fx: float = 0.0
-    fy: float = 0.0
-    cx: float = 0.0
-    cy: float = 0.0
-    width: int = 0
-    height: int = 0
+    fx: NonNegFloat = 0.0  # 0 = the layout's own (all four or none)
+    fy: NonNegFloat = 0.0
+    cx: NonNegFloat = 0.0
+    cy: NonNegFloat = 0.0
+    width: NonNegInt = 0
+    height: NonNegInt = 0
     distortion: list[float] = field(default_factory=list)
 
 
@@ -42,10 +118,10 @@ class ColorRegistrationConfig:
     identity). The depth camera keeps ``dataset.intrinsics``; poses are the depth camera's."""
 
     enabled: bool = False
-    fx: float = 0.0
-    fy: float = 0.0  # 0 = fx
-    cx: float = 0.0
-    cy: float = 0.0
+    fx: NonNegFloat = 0.0
+    fy: NonNegFloat = 0.0  # 0 = fx
+    cx: NonNegFloat = 0.0
+    cy: NonNegFloat = 0.0
     t: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
@@ -53,54 +129,54 @@ class ColorRegistrationConfig:
 class DatasetConfig:
     """Where the frames come from. ``kind``: replica|scannet|tum|apartment|7scenes|synthetic."""
 
-    kind: str = "synthetic"
+    kind: DatasetKind = "synthetic"
     path: str = ""
-    depth_scale: float = 0.0  # 0 = the layout's default
+    depth_scale: NonNegFloat = 0.0  # 0 = the layout's default
     intrinsics: IntrinsicsConfig = field(default_factory=IntrinsicsConfig)
     color_registration: ColorRegistrationConfig = field(default_factory=ColorRegistrationConfig)
-    crop_edge: int = 0
-    resize_width: int = 0  # 0 = keep; colour/depth resized to this width (aspect kept)
-    start: int = 0
-    frames: int = 0  # 0 = all
-    stride: int = 1
-    on_bad_frame: str = "skip"  # skip | error
+    crop_edge: NonNegInt = 0
+    resize_width: Annotated[int, Range(8, zero_ok=True)] = 0  # 0 = keep; else >= 8 [px], aspect kept
+    start: NonNegInt = 0
+    frames: NonNegInt = 0  # 0 = all
+    stride: PosInt = 1
+    on_bad_frame: Literal["skip", "error"] = "skip"
 
 
 @dataclass
 class ReplayConfig:
-    rate_hz: float = 10.0
-    mode: str = "lockstep"  # lockstep | realtime
-    speed: float = 1.0  # realtime only: >1 plays faster than recorded, <1 slower
-    blackout: list[int] = field(default_factory=list)  # [first, end) frame indices delivered black with zero depth
+    rate_hz: PosFloat = 10.0
+    mode: Literal["lockstep", "realtime"] = "lockstep"
+    speed: PosFloat = 1.0  # realtime only: >1 plays faster than recorded, <1 slower
+    blackout: list[NonNegInt] = field(default_factory=list)  # [first, end) frame indices delivered black with zero depth
 
 
 @dataclass
 class DriftConfig:
     """GT + random-walk drift per metre travelled, corrected at ``correct_at`` (frame index, -1 never)."""
 
-    trans_per_m: float = 0.02  # metres of translation drift per metre travelled (std of the walk)
-    rot_deg_per_m: float = 1.0
-    correct_at: int = -1
+    trans_per_m: NonNegFloat = 0.02  # metres of translation drift per metre travelled (std of the walk)
+    rot_deg_per_m: NonNegFloat = 1.0
+    correct_at: Annotated[int, Range(-1)] = -1
     seed: int = 0
 
 
 @dataclass
 class OrbConfig:
     vocab: str = ""  # path to ORBvoc.txt; empty = NGEL_ORB_VOCAB or the cached trained vocabulary
-    n_features: int = 1000
-    scale_factor: float = 1.2
-    n_levels: int = 8
-    ini_th_fast: int = 20
-    min_th_fast: int = 7
-    th_depth: float = 40.0
-    poll_every: int = 1  # export keyframe poses every n frames
+    n_features: PosInt = 1000
+    scale_factor: Annotated[float, Range(1.0, lo_open=True)] = 1.2
+    n_levels: PosInt = 8
+    ini_th_fast: PosInt = 20
+    min_th_fast: PosInt = 7
+    th_depth: PosFloat = 40.0
+    poll_every: PosInt = 1  # export keyframe poses every n frames
     worker: bool = True  # run ORB-SLAM3 in its own process
 
 
 @dataclass
 class TrackerConfig:
-    kind: str = "gt"  # gt | drift | orb
-    keyframe_every: int = 10  # gt/drift: every k-th processed frame is a keyframe
+    kind: Literal["gt", "drift", "orb"] = "gt"
+    keyframe_every: PosInt = 10  # gt/drift: every k-th processed frame is a keyframe
     drift: DriftConfig = field(default_factory=DriftConfig)
     orb: OrbConfig = field(default_factory=OrbConfig)
 
@@ -109,44 +185,44 @@ class TrackerConfig:
 class OctreeConfig:
     """Sparse octree over a cube of side ``bound`` metres centred at the sub-map origin."""
 
-    bound: float = 10.24
-    voxel_size: float = 0.04  # finest level voxel edge [m]
-    feature_levels: int = 2  # finest levels carrying features (each coarser level doubles the voxel)
-    feature_dim: int = 8
-    n_points_per_voxel: int = 10
-    truncation: float = 0.0  # >0: only trace voxels within this distance [m] of observed depth when training
-    max_points_per_frame: int = 20000
-    feature_init_std: float = 0.01  # std of the normal init of new corner features
-    train_far_margin: float = 0.1  # >0: training rays stop at observed depth + this [m] (occluded voxels skipped)
-    render_min_transmittance: float = 0.0  # >0: evaluation renders stop a ray once its transmittance is below this (off: did not pay, see README)
+    bound: PosFloat = 10.24
+    voxel_size: PosFloat = 0.04  # finest level voxel edge [m]
+    feature_levels: PosInt = 2  # finest levels carrying features (each coarser level doubles the voxel)
+    feature_dim: PosInt = 8
+    n_points_per_voxel: PosInt = 10
+    truncation: NonNegFloat = 0.0  # >0: only trace voxels within this distance [m] of observed depth when training
+    max_points_per_frame: PosInt = 20000
+    feature_init_std: NonNegFloat = 0.01  # std of the normal init of new corner features
+    train_far_margin: NonNegFloat = 0.1  # >0: training rays stop at observed depth + this [m] (occluded voxels skipped)
+    render_min_transmittance: Fraction = 0.0  # >0: evaluation renders stop a ray once its transmittance is below this (off: did not pay, see README)
 
 
 @dataclass
 class DecoderConfig:
-    hidden: int = 32
-    blocks: int = 2
+    hidden: PosInt = 32
+    blocks: PosInt = 2
 
 
 @dataclass
 class TrainConfig:
-    rays_per_iter: int = 5000
-    iters_per_keyframe: int = 30
-    window: int = 5  # newest keyframe + (window-1) earlier keyframes of the sub-map
-    lr_features: float = 0.02
-    lr_decoder: float = 0.005
-    lambda_color: float = 1.0
-    final_iters: int = 0  # extra iterations on all keyframes at the end of the sequence
-    skip_weight: float = 1e-4  # >0: samples whose weight (no-grad pre-pass) is below this get no gradient pass
+    rays_per_iter: PosInt = 5000
+    iters_per_keyframe: NonNegInt = 30
+    window: PosInt = 5  # newest keyframe + (window-1) earlier keyframes of the sub-map
+    lr_features: NonNegFloat = 0.02
+    lr_decoder: NonNegFloat = 0.005
+    lambda_color: NonNegFloat = 1.0
+    final_iters: NonNegInt = 0  # extra iterations on all keyframes at the end of the sequence
+    skip_weight: NonNegFloat = 1e-4  # >0: samples whose weight (no-grad pre-pass) is below this get no gradient pass
 
 
 @dataclass
 class SubmapConfig:
-    covis_threshold: float = 0.3
-    new_every: int = 0  # no-lms ablation: new sub-map every N keyframes
-    ft_threshold_m: float = 0.01
-    ft_threshold_deg: float = 0.5
-    ft_iters_per_keyframe: int = 10  # fine-tuning iterations scheduled per keyframe of a moved sub-map
-    ft_iters_per_step: int = 10  # at most this many fine-tuning iterations after each new keyframe
+    covis_threshold: Fraction = 0.3
+    new_every: NonNegInt = 0  # no-lms ablation: new sub-map every N keyframes
+    ft_threshold_m: NonNegFloat = 0.01
+    ft_threshold_deg: NonNegFloat = 0.5
+    ft_iters_per_keyframe: NonNegInt = 10  # fine-tuning iterations scheduled per keyframe of a moved sub-map
+    ft_iters_per_step: NonNegInt = 10  # at most this many fine-tuning iterations after each new keyframe
 
 
 PRECISIONS = ("fp32", "bf16")
@@ -154,21 +230,21 @@ PRECISIONS = ("fp32", "bf16")
 
 @dataclass
 class MapperConfig:
-    kind: str = "none"  # none | octree | ngel
+    kind: Literal["none", "octree", "ngel"] = "none"
     octree: OctreeConfig = field(default_factory=OctreeConfig)
     decoder: DecoderConfig = field(default_factory=DecoderConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     submaps: SubmapConfig = field(default_factory=SubmapConfig)
-    ablations: list[str] = field(default_factory=list)
-    precision: str = "fp32"  # fp32 | bf16: decoder matmuls under torch.autocast (features, Adam state stay fp32)
+    ablations: list[Ablation] = field(default_factory=list)
+    precision: Literal["fp32", "bf16"] = "fp32"  # decoder matmuls under torch.autocast (features, Adam state stay fp32)
 
 
 @dataclass
 class EvalConfig:
-    n_random: int = 100
-    every: int = 5
+    n_random: NonNegInt = 100  # 0 = no random protocol
+    every: NonNegInt = 5  # 0 = no every-k protocol
     seed: int = 0
-    mesh_samples: int = 200000
+    mesh_samples: PosInt = 200000
     lpips: bool = True
 
 
@@ -176,10 +252,10 @@ class EvalConfig:
 class RunConfig:
     name: str = ""
     seed: int = 0
-    device: str = "cpu"
-    threads: int = 0  # 0 = torch default
-    checkpoint_every: int = 10  # lock-step: checkpoint the run every N keyframes (0 = never)
-    memory_cap_mb: float = 0.0  # refuse to grow the map past this (0 = half the available RAM)
+    device: Annotated[str, Device()] = "cpu"  # cpu | cuda[:N] | mps, and present in this torch build
+    threads: NonNegInt = 0  # 0 = torch default
+    checkpoint_every: NonNegInt = 10  # lock-step: checkpoint the run every N keyframes (0 = never)
+    memory_cap_mb: NonNegFloat = 0.0  # refuse to grow the map past this (0 = half the available RAM)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -190,12 +266,29 @@ class RunConfig:
 # ----------------------------------------------------------------------------- loading
 
 def _field_types(cls: type) -> dict[str, Any]:
-    hints = typing.get_type_hints(cls)
+    hints = typing.get_type_hints(cls, include_extras=True)
     return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
 
 
 def _coerce(value: Any, tp: Any, key: str) -> Any:
     origin = typing.get_origin(tp)
+    if origin is Annotated:
+        base, *marks = typing.get_args(tp)
+        out = _coerce(value, base, key)
+        for m in marks:
+            if isinstance(m, Range) and not m.ok(out):
+                raise ConfigError(f"config key '{key}' must be {m.describe()}, got {value!r}")
+            if isinstance(m, Device):
+                check_device(out, key)
+        return out
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        if value not in choices:
+            close = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1, cutoff=0.5)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise ConfigError(f"config key '{key}' must be one of {', '.join(map(str, choices))}, "
+                              f"got {value!r}{hint}")
+        return value
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"config key '{key}' must be a mapping, got {type(value).__name__}")
@@ -222,6 +315,8 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
             raise ConfigError(f"config key '{key}' must be {tp.__name__}, got {value!r}") from None
         if tp is int and isinstance(value, float) and value != int(value):
             raise ConfigError(f"config key '{key}' must be an integer, got {value!r}")
+        if tp is float and not Range().ok(out):
+            raise ConfigError(f"config key '{key}' must be a finite number, got {value!r}")
         return out
     if tp is str:
         if isinstance(value, (dict, list)):
@@ -260,7 +355,11 @@ def load_yaml_tree(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, 
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        text = read_text(path, "config file")
+    except TextFileError as e:
+        raise ConfigError(str(e)) from None
+    try:
+        data = yaml.safe_load(text) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: invalid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(data, dict):
@@ -294,16 +393,34 @@ def _set_dotted(tree: dict, key: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
+def _check_relations(cfg: RunConfig) -> RunConfig:
+    """Constraints between fields (each field's own domain is checked by its type)."""
+    bo = cfg.replay.blackout
+    if bo and (len(bo) != 2 or bo[0] >= bo[1]):
+        raise ConfigError(f"config key 'replay.blackout' must be [first, end) with first < end, got {bo}")
+    orb = cfg.tracker.orb
+    if orb.min_th_fast > orb.ini_th_fast:
+        raise ConfigError(f"config key 'tracker.orb.min_th_fast' ({orb.min_th_fast}) must be <= "
+                          f"'tracker.orb.ini_th_fast' ({orb.ini_th_fast})")
+    abl = cfg.mapper.ablations
+    if "no-lms" in abl and "single-map" in abl:
+        raise ConfigError("config key 'mapper.ablations': 'no-lms' and 'single-map' contradict each other")
+    t = cfg.dataset.color_registration.t
+    if len(t) != 3:
+        raise ConfigError(f"config key 'dataset.color_registration.t' must have 3 values [m], got {t}")
+    return cfg
+
+
 def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> RunConfig:
     """Build a RunConfig from an optional YAML file plus dotted overrides (CLI)."""
     tree = load_yaml_tree(path) if path else {}
     for k, v in (overrides or {}).items():
         _set_dotted(tree, k, v)
-    return _build(RunConfig, tree)
+    return _check_relations(_build(RunConfig, tree))
 
 
 def config_from_dict(tree: dict[str, Any]) -> RunConfig:
-    return _build(RunConfig, tree)
+    return _check_relations(_build(RunConfig, tree))
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

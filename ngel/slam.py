@@ -47,6 +47,7 @@ class Slam:
         self.on_map_event = on_map_event
         self.error: BaseException | None = None
         self._q: queue.Queue[Keyframe | PoseUpdate | None] = queue.Queue()
+        self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if self.threaded:
             self._thread = threading.Thread(target=self._worker, name="ngel-mapping", daemon=True)
@@ -68,7 +69,7 @@ class Slam:
     def _worker(self) -> None:
         while True:
             msg = self._q.get()
-            if msg is None:
+            if msg is None or self._stop.is_set():
                 return
             try:
                 self._handle(msg)
@@ -100,6 +101,16 @@ class Slam:
 
     def pending(self) -> int:
         return self._q.qsize() if self.threaded else 0
+
+    def abort(self) -> None:
+        """Stop the mapping thread without draining its queue (after an error or Ctrl-C): the message
+        in progress finishes, queued ones are dropped. Returns once the thread has ended, so the
+        process never exits with the mapper inside native torch code."""
+        self._stop.set()
+        if self._thread is not None:
+            self._q.put(None)
+            self._thread.join()
+            self._thread = None
 
     def finish(self) -> None:
         """Drain the mapping queue and let the mapper finish scheduled work."""

@@ -5,13 +5,15 @@ import argparse
 import json
 from pathlib import Path
 
+from bench.commands._args import positive_int
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="estimate colour-camera intrinsics / offset by photo-consistency")
     p.add_argument("what", choices=["color"], help="color: colour focal + depth-to-colour translation")
     p.add_argument("--scene", required=True, help="scene name (configs/<dataset>/<scene>.yaml), e.g. 7scenes/redkitchen")
-    p.add_argument("--frames", type=int, default=300, help="use the first N frames")
-    p.add_argument("--stride", type=int, default=4, help="every n-th depth pixel")
+    p.add_argument("--frames", type=positive_int, default=300, help="use the first N frames")
+    p.add_argument("--stride", type=positive_int, default=4, help="every n-th depth pixel")
     p.add_argument("--out", type=Path, default=None, help="JSON output (default results/calibration/<scene>.json)")
     p.set_defaults(func=run)
 

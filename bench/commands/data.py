@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.commands._args import positive_int
+
 MAX_WARNINGS = 20
 
 
@@ -17,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--dataset", default=None,
                    help="replica|scannet|tum|apartment|7scenes|synthetic (default: detect from the layout)")
     c.add_argument("--path", type=Path, required=True, help="dataset folder (relative to the current directory)")
-    c.add_argument("--samples", type=int, default=10, help="frames read for the depth statistics (evenly spaced)")
+    c.add_argument("--samples", type=positive_int, default=10, help="frames read for the depth statistics (evenly spaced)")
     c.set_defaults(func=run_check)
 
 

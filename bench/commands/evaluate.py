@@ -5,12 +5,14 @@ import argparse
 import json
 from pathlib import Path
 
+from bench.commands._args import positive_int
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="evaluate a run folder (ATE, renders, mesh, latency) -> eval.json")
     p.add_argument("run_dir", type=Path)
     p.add_argument("--no-lpips", action="store_true", help="skip LPIPS")
-    p.add_argument("--mesh-samples", type=int, default=None, help="surface samples per mesh (default config / 200000)")
+    p.add_argument("--mesh-samples", type=positive_int, default=None, help="surface samples per mesh (default config / 200000)")
     p.set_defaults(func=main)
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from bench.commands._args import positive_float
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     from bench.eval.image import DEPTH_SCALE, METRICS
@@ -17,7 +19,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("metric", choices=METRICS)
     p.add_argument("a", type=Path, help="rendered / predicted image")
     p.add_argument("b", type=Path, help="ground-truth image")
-    p.add_argument("--depth-scale", type=float, default=DEPTH_SCALE, help="depth PNG units per metre (default 5000)")
+    p.add_argument("--depth-scale", type=positive_float, default=DEPTH_SCALE, help="depth PNG units per metre (default 5000)")
     p.add_argument("--lpips-weights", type=Path, default=None, help="converted LPIPS weights (default: cache)")
     p.set_defaults(func=main)
 
@@ -25,9 +27,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def main(args: argparse.Namespace) -> int:
     from bench.eval import image
 
-    if args.metric == "lpips":
-        v = image.lpips(image.read_rgb(args.a), image.read_rgb(args.b), weights=args.lpips_weights)
-    else:
-        v = image.compare_files(args.metric, args.a, args.b, depth_scale=args.depth_scale)
+    v = image.compare_files(args.metric, args.a, args.b, depth_scale=args.depth_scale, lpips_weights=args.lpips_weights)
     print(f"{v:.6f}")
     return 0

@@ -5,32 +5,34 @@ from __future__ import annotations
 import argparse
 import json
 
+from bench.commands._args import nonneg_float, nonneg_int, positive_int
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("perf", help="micro-benchmarks (mapping iteration time, render time, map size)")
     p.add_argument("what", choices=["mapping", "render", "quality"],
                    help="mapping: iteration time; render: ms per full view of one trained sub-map; quality: depth L1 / PSNR")
-    p.add_argument("--rays", type=int, default=None, help="rays per iteration M (mapping default 1000, quality default TrainConfig)")
+    p.add_argument("--rays", type=positive_int, default=None, help="rays per iteration M (mapping default 1000, quality default TrainConfig)")
     p.add_argument("--scene", default=None, help="scene name (e.g. 7scenes/redkitchen, the default; its config applies) or a dataset folder")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="dataset.* override of the scene config (e.g. dataset.path=/data/7scenes-redkitchen); "
                         "train.*/octree.*/decoder.* fields and mapper.precision of the benchmarked sub-map (e.g. train.skip_weight=0)")
-    p.add_argument("--iters", type=int, default=20, help="mapping: timed iterations; render: timed views (default 3)")
-    p.add_argument("--warmup", type=int, default=3)
-    p.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch default)")
+    p.add_argument("--iters", type=positive_int, default=20, help="mapping: timed iterations; render: timed views (default 3)")
+    p.add_argument("--warmup", type=nonneg_int, default=3)
+    p.add_argument("--threads", type=nonneg_int, default=0, help="torch threads (0 = torch default)")
     p.add_argument("--compile", action="store_true", help="torch.compile the per-sample network part")
-    p.add_argument("--frames", type=int, default=300, help="frames to build the map from (every 10th a keyframe)")
-    p.add_argument("--build-iters", type=int, default=10, help="mapping/render: training iterations (M = 1000) after each keyframe of the build")
-    p.add_argument("--truncation", type=float, default=None, help="override OctreeConfig.truncation [m]")
-    p.add_argument("--far-margin", type=float, default=None, help="override OctreeConfig.train_far_margin [m]")
+    p.add_argument("--frames", type=positive_int, default=300, help="frames to build the map from (every 10th a keyframe)")
+    p.add_argument("--build-iters", type=nonneg_int, default=10, help="mapping/render: training iterations (M = 1000) after each keyframe of the build")
+    p.add_argument("--truncation", type=nonneg_float, default=None, help="override OctreeConfig.truncation [m]")
+    p.add_argument("--far-margin", type=nonneg_float, default=None, help="override OctreeConfig.train_far_margin [m]")
     p.add_argument("--no-flush-denormal", action="store_true")
     p.add_argument("--profile", default=None, help="mapping: write a torch.profiler table to this file")
     p.add_argument("--against", default=None, metavar="REV",
                    help="mapping/render: also run REV (git archive to a temp folder), interleaved; print both and the ratio")
-    p.add_argument("--rounds", type=int, default=3, help="--against: interleaved blocks per checkout")
-    p.add_argument("--iters-per-kf", type=int, default=None, help="quality: iterations per keyframe")
-    p.add_argument("--final-iters", type=int, default=0, help="quality: extra iterations on all keyframes")
-    p.add_argument("--stride", type=int, default=2, help="quality: render every n-th pixel")
+    p.add_argument("--rounds", type=positive_int, default=3, help="--against: interleaved blocks per checkout")
+    p.add_argument("--iters-per-kf", type=nonneg_int, default=None, help="quality: iterations per keyframe")
+    p.add_argument("--final-iters", type=nonneg_int, default=0, help="quality: extra iterations on all keyframes")
+    p.add_argument("--stride", type=positive_int, default=2, help="quality: render every n-th pixel")
     p.add_argument("--out", default=None, help="also save the JSON here (default results/perf/<what>_rays<M>.json)")
     p.set_defaults(func=run)
 

@@ -5,6 +5,7 @@ import argparse
 import json
 from pathlib import Path
 
+from bench.commands._args import nonneg_int, positive_float, positive_int
 from bench.runner import run
 from bench.runspec import CONFIG_OPTIONS, default_out, run_config
 
@@ -17,11 +18,11 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tracker", choices=["gt", "drift", "orb"])
     p.add_argument("--mapper", choices=["none", "octree", "ngel"])
     p.add_argument("--ablate", action="append", help="comma-separated ablations: no-ft,no-adjust,no-lms,single-map,no-uncertainty")
-    p.add_argument("--start", type=int)
-    p.add_argument("--frames", type=int)
-    p.add_argument("--stride", type=int)
+    p.add_argument("--start", type=nonneg_int)
+    p.add_argument("--frames", type=nonneg_int, help="0 = all")
+    p.add_argument("--stride", type=positive_int)
     p.add_argument("--mode", choices=["lockstep", "realtime"])
-    p.add_argument("--speed", type=float)
+    p.add_argument("--speed", type=positive_float)
     p.add_argument("--no-resample", action="store_true", help="release every frame at 1/rate instead of resampling to the 10 Hz grid")
     p.add_argument("--seed", type=int)
     p.add_argument("--vocab", help="ORB vocabulary (ORBvoc.txt format)")

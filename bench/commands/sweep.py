@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from bench.commands._args import nonneg_int, positive_int
 from bench.runner import REPO
 
 
@@ -13,15 +14,15 @@ def add_sweep_args(p: argparse.ArgumentParser) -> None:
                    help="ablation sets; each may be comma-combined (no-ft,no-lms); 'none' = no ablation")
     p.add_argument("--tracker", choices=["gt", "drift", "orb"])
     p.add_argument("--mapper", choices=["none", "octree", "ngel"])
-    p.add_argument("--start", type=int)
-    p.add_argument("--frames", type=int)
-    p.add_argument("--stride", type=int)
+    p.add_argument("--start", type=nonneg_int)
+    p.add_argument("--frames", type=nonneg_int)
+    p.add_argument("--stride", type=positive_int)
     p.add_argument("--mode", choices=["lockstep", "realtime"])
     p.add_argument("--seed", type=int)
     p.add_argument("--vocab", help="ORB vocabulary (ORBvoc.txt format)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override for every cell")
     p.add_argument("--out", type=Path, help="sweep folder (default results/sweeps/<scenes>-<tracker>-<mapper>)")
-    p.add_argument("--jobs", type=int, default=1, help="cells run at once (threads per cell = cores // jobs)")
+    p.add_argument("--jobs", type=positive_int, default=1, help="cells run at once (threads per cell = cores // jobs)")
     p.add_argument("--executor", choices=["local", "ray"], default="local")
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

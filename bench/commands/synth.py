@@ -5,6 +5,7 @@ import argparse
 import time
 from pathlib import Path
 
+from bench.commands._args import positive_float, positive_int
 from bench.errors import BenchError
 
 
@@ -18,15 +19,22 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _fov(text: str) -> float:
+    v = positive_float(text)
+    if v >= 180:
+        raise argparse.ArgumentTypeError(f"must be < 180 degrees, got '{text}'")
+    return v
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("synth", help="render a synthetic RGB-D sequence of a procedural room",
                               description=__doc__)
     p.add_argument("--out", type=Path, required=True, help="output folder (replaced if it is a synthetic sequence)")
-    p.add_argument("--frames", type=int, default=300)
+    p.add_argument("--frames", type=positive_int, default=300)
     p.add_argument("--size", type=_size, default=(640, 480), help="WxH (default 640x480)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--loop", action="store_true", help="end at the start pose (revisit)")
-    p.add_argument("--fov", type=float, default=70.0, help="horizontal field of view [deg]")
+    p.add_argument("--fov", type=_fov, default=70.0, help="horizontal field of view [deg]")
     p.set_defaults(func=run)
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from bench.errors import BenchError
 from bench.runfolder import DEPTH_PNG_SCALE
+from ngel.textfile import read_text
 
 DEPTH_SCALE = DEPTH_PNG_SCALE  # the run folder's depth encoding (bench.runfolder)
 PSNR_CAP_DB = 100.0  # identical images: report a finite cap instead of +inf
@@ -112,21 +113,51 @@ def read_depth(path: str | Path, depth_scale: float = DEPTH_SCALE) -> np.ndarray
         raise BenchError(f"{path}: not a readable image")
     if img.ndim != 2 or img.dtype != np.uint16:
         raise BenchError(f"{path}: expected a single-channel 16-bit depth PNG, got {img.dtype} {img.shape}")
-    if depth_scale <= 0:
-        raise BenchError(f"depth scale must be > 0, got {depth_scale}")
+    if not (0 < depth_scale < float("inf")):
+        raise BenchError(f"depth scale must be a finite number > 0, got {depth_scale}")
     return img.astype(np.float64) / float(depth_scale)
 
 
 METRICS = ("psnr", "ssim", "lpips", "depth-l1")
 
 
-def compare_files(metric: str, a: str | Path, b: str | Path, depth_scale: float = DEPTH_SCALE) -> float:
-    """The value of ``metric`` between image files ``a`` (prediction) and ``b`` (ground truth)."""
+def _image_kind(path: Path) -> str:
+    """``"8-bit colour"`` / ``"16-bit single-channel"`` ... of an image file (header only)."""
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise BenchError(f"{path}: not a readable image")
+    bits = {np.dtype(np.uint8): "8-bit", np.dtype(np.uint16): "16-bit"}.get(img.dtype, str(img.dtype))
+    return f"{bits} {'single-channel' if img.ndim == 2 else 'colour'}"
+
+
+def compare_files(metric: str, a: str | Path, b: str | Path, depth_scale: float = DEPTH_SCALE,
+                  lpips_weights: str | Path | None = None) -> float:
+    """The value of ``metric`` between image files ``a`` (prediction) and ``b`` (ground truth).
+
+    Colour metrics need two 8-bit colour images (a 16-bit depth image is refused, not rescaled
+    into [0, 1]); ``depth-l1`` needs two 16-bit depth images (or ``.npy`` metres) and a reference
+    with at least one valid pixel."""
+    a, b = Path(a), Path(b)
     if metric == "depth-l1":
-        return depth_l1_cm(read_depth(a, depth_scale), read_depth(b, depth_scale))
+        ref = read_depth(b, depth_scale)
+        if not (np.isfinite(ref) & (ref > 0)).any():
+            raise BenchError(f"{b}: reference depth has no valid pixel (all zero): depth-l1 is undefined")
+        return depth_l1_cm(read_depth(a, depth_scale), ref)
     fn = {"psnr": psnr, "ssim": ssim, "lpips": lpips}.get(metric)
     if fn is None:
         raise BenchError(f"unknown metric {metric!r} (choose from {', '.join(METRICS)})")
+    for p in (a, b):
+        if not p.is_file():
+            raise FileNotFoundError(f"{p}: no such image")
+    ka, kb = _image_kind(a), _image_kind(b)
+    for p, k in ((a, ka), (b, kb)):
+        if k != "8-bit colour":
+            raise BenchError(f"{p}: {k} image; {metric} compares 8-bit colour images "
+                             f"(use depth-l1 for 16-bit depth)")
+    if metric == "lpips":
+        return lpips(read_rgb(a), read_rgb(b), weights=lpips_weights)
     return fn(read_rgb(a), read_rgb(b))
 
 
@@ -152,7 +183,7 @@ class RenderResult:
 
 def read_frames_txt(path: Path) -> list[int]:
     out = []
-    for tok in path.read_text().replace(",", " ").split():
+    for tok in read_text(path, "frame list").replace(",", " ").split():
         try:
             out.append(int(tok))
         except ValueError:

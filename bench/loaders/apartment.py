@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from bench.loaders.base import DataError
-from bench.loaders.common import FrameSpec, ImageSequence, check_pose, intrinsics_from_cfg, parse_matrix
+from bench.loaders.common import FrameSpec, ImageSequence, check_pose, intrinsics_from_cfg, parse_matrix, read_meta
 from ngel.config import DatasetConfig
 from ngel.types import Intrinsics
 
@@ -27,7 +27,7 @@ def looks_like(path: Path) -> bool:
 
 def read_log(path: Path) -> list:
     """Open3D trajectory .log -> list of raw 4x4 arrays. DataError on a malformed block."""
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    lines = [ln for ln in read_meta(path, "trajectory").splitlines() if ln.strip()]
     if len(lines) % 5:
         raise DataError(f"{path}: {len(lines)} non-empty lines is not a multiple of 5 (header + 4 matrix rows per frame)")
     out = []

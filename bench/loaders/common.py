@@ -103,6 +103,18 @@ def intrinsics_from_cfg(cfg: DatasetConfig, default: Intrinsics) -> Intrinsics:
                       int(c.width or default.width), int(c.height or default.height), tuple(c.distortion))
 
 
+def read_meta(path: Path, what: str = "metadata file") -> str:
+    """A metadata text file (pose file, trajectory, association list, intrinsics) as UTF-8 text;
+    DataError with one line naming the file for bytes that are not text, another encoding or no
+    read permission."""
+    from ngel.textfile import TextFileError, read_text
+
+    try:
+        return read_text(path, what)
+    except TextFileError as e:
+        raise DataError(str(e)) from None
+
+
 # ----------------------------------------------------------------------------- image reading
 
 def _file_complete(path: Path) -> bool:

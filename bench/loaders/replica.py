@@ -16,7 +16,8 @@ from pathlib import Path
 import yaml
 
 from bench.loaders.base import DataError
-from bench.loaders.common import FrameSpec, ImageSequence, check_pose, intrinsics_from_cfg, numeric_stems, parse_matrix
+from bench.loaders.common import (FrameSpec, ImageSequence, check_pose, intrinsics_from_cfg, numeric_stems,
+                                  parse_matrix, read_meta)
 from ngel.config import DatasetConfig
 from ngel.types import Intrinsics
 
@@ -33,8 +34,9 @@ def _scene_yaml(path: Path) -> tuple[Intrinsics | None, float]:
     f = path / "scene.yaml"
     if not f.is_file():
         return None, 0.0
+    text = read_meta(f, "scene file")
     try:
-        ds = (yaml.safe_load(f.read_text()) or {}).get("dataset", {})
+        ds = (yaml.safe_load(text) or {}).get("dataset", {})
         k = ds.get("intrinsics") or {}
         K = Intrinsics(float(k["fx"]), float(k["fy"]), float(k["cx"]), float(k["cy"]), int(k["width"]), int(k["height"]))
         return K, float(ds.get("depth_scale") or 0.0)
@@ -54,7 +56,7 @@ def open_replica(cfg: DatasetConfig, path: Path, kind: str = "replica") -> Image
     traj = path / "traj.txt"
     if not traj.is_file():
         raise DataError(f"{traj}: missing trajectory file")
-    lines = [ln for ln in traj.read_text().splitlines() if ln.strip()]
+    lines = [ln for ln in read_meta(traj, "trajectory").splitlines() if ln.strip()]
     if len(lines) < n:
         raise DataError(f"{traj}: has {len(lines)} poses but results/ has {n} frames "
                         f"(missing pose line {len(lines) + 1})")

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from bench.loaders.base import DataError
-from bench.loaders.common import FrameSpec, ImageSequence, check_pose, intrinsics_from_cfg, numeric_stems, parse_matrix
+from bench.loaders.common import (FrameSpec, ImageSequence, check_pose, intrinsics_from_cfg, numeric_stems,
+                                  parse_matrix, read_meta)
 from ngel.config import DatasetConfig
 from ngel.types import Intrinsics
 
@@ -52,7 +53,7 @@ def open_scannet(cfg: DatasetConfig, path: Path) -> ImageSequence:
         if not pf.is_file():
             T, msg = None, f"{where}: missing pose file"
         else:
-            M = parse_matrix(pf.read_text(), str(pf))
+            M = parse_matrix(read_meta(pf, "pose file"), str(pf))
             if not np.all(np.isfinite(M)):
                 T, msg = None, None  # ScanNet marks frames without a pose with -inf: not an error
             else:

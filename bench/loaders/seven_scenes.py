@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from bench.loaders.base import DataError
-from bench.loaders.common import (FrameSpec, ImageSequence, check_pose, color_registration_from_cfg, intrinsics_from_cfg,
-                                  numeric_stems, parse_matrix)
+from bench.loaders.common import (FrameSpec, ImageSequence, check_pose, color_registration_from_cfg,
+                                  intrinsics_from_cfg, numeric_stems, parse_matrix, read_meta)
 from ngel.config import DatasetConfig
 from ngel.types import Intrinsics
 
@@ -38,7 +38,7 @@ def _read_K(path: Path) -> Intrinsics:
     if not f.is_file():
         return INTRINSICS
     try:
-        K = np.array([float(x) for x in f.read_text().split()]).reshape(3, 3)
+        K = np.array([float(x) for x in read_meta(f, "intrinsics file").split()]).reshape(3, 3)
     except ValueError:
         raise DataError(f"{f}: expected a 3x3 matrix of numbers") from None
     return Intrinsics(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), INTRINSICS.width, INTRINSICS.height)
@@ -58,7 +58,7 @@ def open_seven_scenes(cfg: DatasetConfig, path: Path) -> ImageSequence:
         pf = path / f"frame-{i:06d}.pose.txt"
         where = f"frame {k} ({pf.name})"
         if pf.is_file():
-            T, msg = check_pose(parse_matrix(pf.read_text(), str(pf)), where)
+            T, msg = check_pose(parse_matrix(read_meta(pf, "pose file"), str(pf)), where)
         else:
             T, msg = None, f"{where}: missing pose file"
         if msg:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.loaders.base import DataError
-from bench.loaders.common import FrameSpec, ImageSequence, check_pose, intrinsics_from_cfg
+from bench.loaders.common import FrameSpec, ImageSequence, check_pose, intrinsics_from_cfg, read_meta
 from ngel.config import DatasetConfig
 from ngel.geometry.se3 import tum_to_pose
 from ngel.types import Intrinsics
@@ -57,7 +57,7 @@ def read_list(path: Path, monotonic: bool = True) -> list[tuple[float, str, int]
     if not path.is_file():
         raise DataError(f"{path}: missing file")
     rows: list[tuple[float, str, int]] = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(read_meta(path).splitlines(), 1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue
