@@ -37,8 +37,9 @@ def _read_K(path: Path) -> Intrinsics:
     f = path / "camera-intrinsics.txt"
     if not f.is_file():
         return INTRINSICS
+    text = read_meta(f, "intrinsics file")
     try:
-        K = np.array([float(x) for x in read_meta(f, "intrinsics file").split()]).reshape(3, 3)
+        K = np.array([float(x) for x in text.split()]).reshape(3, 3)
     except ValueError:
         raise DataError(f"{f}: expected a 3x3 matrix of numbers") from None
     return Intrinsics(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), INTRINSICS.width, INTRINSICS.height)

@@ -1,0 +1,421 @@
+"""Hostile input, table-driven: every command that takes user input, every class of issue #13.
+
+Each case runs ``bench.cli.main(argv)`` in-process and asserts the exit code (2 for a refused
+request), that stderr has exactly one error line naming the key / file / frame, that no traceback
+was printed, and the state of the output folder afterwards (nothing created, old results intact,
+nothing written outside it). Classes (the ``cls`` column):
+
+- config:  field domains, closed choice sets, devices (issue class 1)
+- text:    metadata files that are not UTF-8 text / not readable (class 2)
+- outdir:  output path that is a file, under a file, empty, holding another run, locked (class 3)
+- resume:  resume that checks what it finds (class 4)
+- finished: evaluators / reports / tables / metric refusing what is not a finished run (class 5)
+- nothing: runs that measured nothing fail (class 6)
+- flags:   command-line values outside their domain
+Signals (class 7), GT warnings in the run log (class 8) and the worker round trip (class 9) have
+their own tests below and in tests/test_worker.py.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pytest
+
+from bench.cli import main as bench_main
+
+REPO = Path(__file__).resolve().parent.parent
+
+RANDOM = bytes(range(256)) * 8  # first byte that is not UTF-8: 0x80 at offset 128
+UTF16 = "# timestamp filename\n1.0 rgb/1.png\n".encode("utf-16")
+LATIN1 = "# Kalibrierung f\u00fcr Kamera \u00e4\n".encode("latin-1")
+
+
+# ----------------------------------------------------------------------------- fixtures
+class Work:
+    """Per-case workspace: ``tmp`` (fresh, the case may change anything in it) and the session's
+    read-only fixtures, copied into ``tmp`` on demand with ``copy(name)``."""
+
+    def __init__(self, tmp: Path, base: dict[str, Path], monkeypatch) -> None:
+        self.tmp = tmp
+        self.base = base
+        self.mp = monkeypatch
+
+    def copy(self, name: str) -> Path:
+        """A private copy of fixture ``name`` (same folder name: layouts read it, e.g. TUM's camera)."""
+        dst = self.tmp / self.base[name].name
+        if not dst.exists():
+            shutil.copytree(self.base[name], dst)
+        return dst
+
+    def file(self, rel: str, data: bytes | str) -> Path:
+        p = self.tmp / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(data.encode() if isinstance(data, str) else data)
+        return p
+
+    def deny_read(self, path: Path) -> None:
+        """Make reading ``path`` fail with EACCES (tests may run as root, where chmod 000 does not)."""
+        real = Path.read_bytes
+        target = path.resolve()
+
+        def read_bytes(self):
+            if self.resolve() == target:
+                raise PermissionError(13, "Permission denied", str(self))
+            return real(self)
+
+        self.mp.setattr(Path, "read_bytes", read_bytes)
+
+
+def _png(path: Path, img: np.ndarray) -> Path:
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    assert cv2.imwrite(str(path), img)
+    return path
+
+
+@pytest.fixture(scope="session")
+def base(tmp_path_factory) -> dict[str, Path]:
+    from bench.loaders import fixtures as fx
+
+    root = tmp_path_factory.mktemp("hostile")
+    out = {
+        "seq": fx.write_synthetic(root / "s", frames=6).path,
+        "tum": fx.write_tum(root / "t", n_color=3, no_depth_at=-1).path,
+        "scannet": fx.write_scannet(root / "sn", frames=2).path,
+        "7scenes": fx.write_seven_scenes(root / "7s", frames=2).path,
+        "apartment": fx.write_apartment(root / "ap", frames=2).path,
+        "replica": fx.write_replica(root / "rp", frames=2).path,
+    }
+    imgs = root / "img"
+    rng = np.random.default_rng(0)
+    out["img"] = imgs
+    _png(imgs / "a.rgb.png", rng.integers(0, 255, (16, 16, 3), dtype=np.uint8))
+    _png(imgs / "b.rgb.png", rng.integers(0, 255, (16, 16, 3), dtype=np.uint8))
+    _png(imgs / "small.rgb.png", rng.integers(0, 255, (8, 8, 3), dtype=np.uint8))
+    _png(imgs / "a.depth.png", rng.integers(1000, 5000, (16, 16), dtype=np.uint16))
+    _png(imgs / "zero.depth.png", np.zeros((16, 16), np.uint16))
+    (imgs / "junk.png").write_bytes(RANDOM)
+    return out
+
+
+@pytest.fixture
+def work(tmp_path, base, monkeypatch) -> Work:
+    monkeypatch.chdir(tmp_path)  # anything written to a relative path lands here and is checked
+    return Work(tmp_path, base, monkeypatch)
+
+
+# ----------------------------------------------------------------------------- the table
+@dataclass(frozen=True)
+class Case:
+    """``argv(w)``: the command line; ``needle(w)``: text the one error line must contain;
+    ``setup(w)``: prepares ``w.tmp``; ``after(w)``: asserts the folder state afterwards."""
+
+    id: str
+    cls: str
+    argv: Callable[[Work], list[str]]
+    needle: Callable[[Work], str] | str
+    rc: int = 2
+    setup: Callable[[Work], None] | None = None
+    after: Callable[[Work], None] | None = None
+    marks: tuple = field(default_factory=tuple)
+
+
+def _run(w: Work, *extra: str) -> list[str]:
+    """``bench run`` on the tiny synthetic sequence (GT tracker, no mapper) into tmp/out."""
+    return ["run", "--dataset", "synthetic", "--path", str(w.copy("seq")), "--tracker", "gt", "--mapper", "none",
+            "--quiet", "--out", str(w.tmp / "out"), *extra]
+
+
+def _set(key_value: str) -> Callable[[Work], list[str]]:
+    return lambda w: _run(w, "--set", key_value)
+
+
+def no_out(w: Work) -> None:
+    assert not (w.tmp / "out").exists(), "a refused run created its output folder"
+
+
+def nothing_written(w: Work) -> None:
+    """Only the fixtures the case copied in are in tmp (nothing written to the working folder)."""
+    allowed = {p.name for p in w.base.values()} | {"cfg"}
+    extra = [p.name for p in w.tmp.iterdir() if p.name not in allowed]
+    assert not extra, f"written outside the output folder: {extra}"
+
+
+CONFIG_CASES = [
+    Case("stride-zero", "config", _set("dataset.stride=0"), "config key 'dataset.stride' must be >= 1", after=no_out),
+    Case("voxel-negative", "config", _set("mapper.octree.voxel_size=-0.1"), "'mapper.octree.voxel_size' must be > 0",
+         after=no_out),
+    Case("rate-zero", "config", _set("replay.rate_hz=0"), "'replay.rate_hz' must be > 0", after=no_out),
+    Case("speed-nan", "config", _set("replay.speed=.nan"), "'replay.speed' must be a finite number", after=no_out),
+    Case("mode-unknown", "config", _set("replay.mode=fast"), "'replay.mode' must be one of lockstep, realtime",
+         after=no_out),
+    Case("tracker-typo", "config", _set("tracker.kind=orbb"), "did you mean 'orb'", after=no_out),
+    Case("mapper-kind-number", "config", _set("mapper.kind=3"), "'mapper.kind' must be one of none, octree, ngel",
+         after=no_out),
+    Case("dataset-kind-unknown", "config", lambda w: _run(w, "--dataset", "kitti"),
+         "'dataset.kind' must be one of replica", after=no_out),
+    Case("device-not-torch", "config", _set("device=tpu"), "config key 'device': 'tpu' is not a torch device",
+         after=no_out),
+    Case("device-absent", "config", _set("device=cuda:64"), "config key 'device': 'cuda:64' is not available",
+         after=no_out),
+    Case("crop-negative", "config", _set("dataset.crop_edge=-1"), "'dataset.crop_edge' must be >= 0", after=no_out),
+    Case("resize-tiny", "config", _set("dataset.resize_width=3"), "'dataset.resize_width' must be 0 or >= 8",
+         after=no_out),
+    Case("rays-zero", "config", _set("mapper.train.rays_per_iter=0"), "'mapper.train.rays_per_iter' must be >= 1",
+         after=no_out),
+    Case("ablation-unknown", "config", _set("mapper.ablations=no-fun"), "'mapper.ablations[0]' must be one of no-ft",
+         after=no_out),
+    Case("ablations-contradict", "config", _set("mapper.ablations=no-lms,single-map"),
+         "'no-lms' and 'single-map' contradict", after=no_out),
+    Case("bad-frame-policy", "config", _set("dataset.on_bad_frame=ignore"),
+         "'dataset.on_bad_frame' must be one of skip, error", after=no_out),
+    Case("blackout-reversed", "config", _set("replay.blackout=[5,2]"), "'replay.blackout' must be [first, end)",
+         after=no_out),
+    Case("blackout-negative", "config", _set("replay.blackout=[-2,3]"), "'replay.blackout[0]' must be >= 0",
+         after=no_out),
+    Case("covis-above-one", "config", _set("mapper.submaps.covis_threshold=1.5"),
+         "'mapper.submaps.covis_threshold' must be >= 0 and <= 1", after=no_out),
+    Case("mesh-samples-zero", "config", _set("eval.mesh_samples=0"), "'eval.mesh_samples' must be >= 1", after=no_out),
+    Case("depth-scale-negative", "config", _set("dataset.depth_scale=-1"), "'dataset.depth_scale' must be >= 0",
+         after=no_out),
+    Case("orb-scale-one", "config", _set("tracker.orb.scale_factor=1.0"), "'tracker.orb.scale_factor' must be > 1",
+         after=no_out),
+    Case("fast-thresholds", "config", _set("tracker.orb.min_th_fast=30"),
+         "'tracker.orb.min_th_fast' (30) must be <= 'tracker.orb.ini_th_fast' (20)", after=no_out),
+    Case("threads-negative", "config", _set("threads=-1"), "config key 'threads' must be >= 0", after=no_out),
+    Case("memory-cap-inf", "config", _set("memory_cap_mb=.inf"), "'memory_cap_mb' must be a finite number", after=no_out),
+    Case("drift-correct-before-start", "config", _set("tracker.drift.correct_at=-5"),
+         "'tracker.drift.correct_at' must be >= -1", after=no_out),
+    Case("keyframe-every-zero", "config", _set("tracker.keyframe_every=0"), "'tracker.keyframe_every' must be >= 1",
+         after=no_out),
+    Case("yaml-value-in-file", "config", lambda w: _run(w, "--config", str(w.file("cfg/c.yaml", "replay:\n  mode: 5\n"))),
+         "'replay.mode' must be one of", after=no_out),
+    Case("yaml-float-for-int", "config", _set("dataset.frames=2.5"), "'dataset.frames' must be an integer",
+         after=no_out),
+    Case("sweep-bad-cell-config", "config", lambda w: ["sweep", "--scenes", "synthetic/tiny", "--set", "replay.mode=x",
+                                                        "--out", str(w.tmp / "out"), "--quiet"],
+         "'replay.mode' must be one of", after=no_out),
+]
+
+
+def _text_cases() -> list[Case]:
+    """Non-text metadata for each layout and each reader (configs, pose files, trajectories, lists)."""
+    kinds = {"seq": "synthetic"}
+
+    def data_check(layout: str, rel: str, payload: bytes, tag: str, what: str) -> Case:
+        def setup(w: Work) -> None:
+            (w.copy(layout) / rel).write_bytes(payload)
+        return Case(f"{layout}-{rel.replace('/', '_')}-{tag}", "text",
+                    lambda w: ["data", "check", "--dataset", kinds.get(layout, layout), "--path", str(w.copy(layout))],
+                    lambda w: f"{w.copy(layout) / rel}: {what}", setup=setup)
+
+    cases = [
+        data_check("tum", "rgb.txt", RANDOM, "random", "metadata file is not UTF-8 text (byte 0x80 at offset 128)"),
+        data_check("tum", "depth.txt", UTF16, "utf16", "metadata file is UTF-16"),
+        data_check("tum", "groundtruth.txt", LATIN1, "latin1", "metadata file is not UTF-8"),
+        data_check("tum", "rgb.txt", b"1.0 rgb/1.png\x00\x00\x00\n", "nul", "metadata file is not text (NUL"),
+        data_check("seq", "traj.txt", RANDOM, "random", "trajectory is not UTF-8"),
+        data_check("seq", "scene.yaml", RANDOM, "random", "scene file is not UTF-8"),
+        data_check("replica", "traj.txt", UTF16, "utf16", "trajectory is UTF-16"),
+        data_check("scannet", "frames/pose/0.txt", RANDOM, "random", "pose file is not UTF-8"),
+        data_check("7scenes", "frame-000001.pose.txt", UTF16, "utf16", "pose file is UTF-16"),
+        data_check("7scenes", "camera-intrinsics.txt", LATIN1, "latin1", "intrinsics file is not UTF-8"),
+        data_check("apartment", "scene/trajectory.log", RANDOM, "random", "trajectory is not UTF-8"),
+    ]
+
+    def cfg(payload: bytes | None, needle: str, deny: bool = False, folder: bool = False) -> Case:
+        def argv(w: Work) -> list[str]:
+            p = w.tmp / "cfg" / "c.yaml"
+            if folder:
+                p.mkdir(parents=True, exist_ok=True)
+            else:
+                w.file("cfg/c.yaml", payload or b"seed: 1\n")
+            if deny:
+                w.deny_read(p)
+            return _run(w, "--config", str(p))
+        return Case(f"run-config-{needle.split()[0]}", "text", argv, lambda w: f"{w.tmp / 'cfg' / 'c.yaml'}: {needle}",
+                    after=no_out)
+
+    cases += [
+        cfg(RANDOM, "config file is not UTF-8 text"),
+        cfg(UTF16, "config file is UTF-16"),
+        cfg(None, "no read permission (config file)", deny=True),
+        cfg(None, "config file not found", folder=True),
+        Case("run-inherit-non-text", "text",
+             lambda w: (w.file("cfg/p.yaml", LATIN1), _run(w, "--config", str(w.file("cfg/c.yaml", "inherit_from: p.yaml\n"))))[1],
+             lambda w: f"{w.tmp / 'cfg' / 'p.yaml'}: config file is not UTF-8", after=no_out),
+        Case("run-tum-groundtruth-no-permission", "text",
+             lambda w: (w.deny_read(w.copy("tum") / "groundtruth.txt"),
+                        ["run", "--dataset", "tum", "--path", str(w.copy("tum")), "--mapper", "none", "--quiet",
+                         "--out", str(w.tmp / "out")])[1],
+             lambda w: f"{w.copy('tum') / 'groundtruth.txt'}: no read permission", after=no_out),
+        Case("regress-config-non-text", "text", lambda w: ["regress", "--config", str(w.file("cfg/r.yaml", RANDOM))],
+             lambda w: f"{w.tmp / 'cfg' / 'r.yaml'}: regression config is not UTF-8"),
+        Case("regress-config-missing", "text", lambda w: ["regress", "--config", str(w.tmp / "cfg" / "none.yaml")],
+             lambda w: f"{w.tmp / 'cfg' / 'none.yaml'}: regression config not found"),
+        Case("vocab-check-binary", "text", lambda w: ["vocab", "check", str(w.file("cfg/v.txt", RANDOM))],
+             lambda w: f"{w.tmp / 'cfg' / 'v.txt'}: not a text vocabulary"),
+        Case("vocab-check-utf16", "text", lambda w: ["vocab", "check", str(w.file("cfg/v.txt", UTF16))],
+             lambda w: f"{w.tmp / 'cfg' / 'v.txt'}: not a text vocabulary"),
+    ]
+    return cases
+
+
+def _img(w: Work, name: str) -> str:
+    return str(w.base["img"] / name)
+
+
+METRIC_CASES = [
+    Case("psnr-colour-vs-depth16", "finished", lambda w: ["metric", "psnr", _img(w, "a.rgb.png"), _img(w, "a.depth.png")],
+         lambda w: f"{_img(w, 'a.depth.png')}: 16-bit single-channel image; psnr compares 8-bit colour"),
+    Case("ssim-depth-vs-colour", "finished", lambda w: ["metric", "ssim", _img(w, "a.depth.png"), _img(w, "a.rgb.png")],
+         lambda w: f"{_img(w, 'a.depth.png')}: 16-bit single-channel image; ssim"),
+    Case("lpips-depth", "finished", lambda w: ["metric", "lpips", _img(w, "a.rgb.png"), _img(w, "a.depth.png")],
+         lambda w: f"{_img(w, 'a.depth.png')}: 16-bit single-channel image; lpips"),
+    Case("depth-l1-all-zero-reference", "finished",
+         lambda w: ["metric", "depth-l1", _img(w, "a.depth.png"), _img(w, "zero.depth.png")],
+         lambda w: f"{_img(w, 'zero.depth.png')}: reference depth has no valid pixel"),
+    Case("depth-l1-colour", "finished", lambda w: ["metric", "depth-l1", _img(w, "a.rgb.png"), _img(w, "a.depth.png")],
+         lambda w: f"{_img(w, 'a.rgb.png')}: expected a single-channel 16-bit depth PNG"),
+    Case("psnr-size-mismatch", "finished", lambda w: ["metric", "psnr", _img(w, "a.rgb.png"), _img(w, "small.rgb.png")],
+         "psnr: shape mismatch"),
+    Case("psnr-junk-file", "finished", lambda w: ["metric", "psnr", _img(w, "junk.png"), _img(w, "a.rgb.png")],
+         lambda w: f"{_img(w, 'junk.png')}: not a readable image"),
+    Case("psnr-missing-file", "finished", lambda w: ["metric", "psnr", str(w.tmp / "nope.png"), _img(w, "a.rgb.png")],
+         lambda w: f"{w.tmp / 'nope.png'}: no such image"),
+]
+
+
+def _flag(id_: str, argv: list[str] | Callable[[Work], list[str]], needle: str, **kw) -> Case:
+    return Case(id_, "flags", argv if callable(argv) else (lambda w: list(argv)), needle, **kw)
+
+
+FLAG_CASES = [
+    _flag("run-start-negative", lambda w: _run(w, "--start", "-3"), "argument --start: must be >= 0, got '-3'",
+          after=no_out),
+    _flag("run-frames-negative", lambda w: _run(w, "--frames", "-1"), "argument --frames: must be >= 0", after=no_out),
+    _flag("run-stride-zero", lambda w: _run(w, "--stride", "0"), "argument --stride: must be >= 1", after=no_out),
+    _flag("run-speed-zero", lambda w: _run(w, "--speed", "0"), "argument --speed: must be > 0", after=no_out),
+    _flag("run-start-past-end", lambda w: _run(w, "--start", "6"), "--start 6 but the sequence has 6 frames",
+          after=no_out),
+    _flag("run-frames-too-many", lambda w: _run(w, "--frames", "7"), "--frames 7 requested but only 6", after=no_out),
+    _flag("run-unknown-scene", lambda w: ["run", "--scene", "room9", "--out", str(w.tmp / "out")], "unknown scene 'room9'",
+          after=no_out),
+    _flag("run-ablate-unknown", lambda w: _run(w, "--ablate", "no-fun"), "unknown ablation 'no-fun'", after=no_out),
+    _flag("data-samples-zero", lambda w: ["data", "check", "--path", str(w.copy("seq")), "--samples", "0"],
+          "argument --samples: must be >= 1"),
+    _flag("data-kind-unknown", lambda w: ["data", "check", "--dataset", "kitti", "--path", str(w.copy("seq"))],
+          "dataset.kind 'kitti' is not one of"),
+    _flag("data-path-missing", lambda w: ["data", "check", "--path", str(w.tmp / "nope")], "not a folder of any known"),
+    _flag("eval-mesh-samples-zero", lambda w: ["eval", str(w.tmp), "--mesh-samples", "0"],
+          "argument --mesh-samples: must be >= 1"),
+    _flag("metric-depth-scale-zero", lambda w: ["metric", "depth-l1", _img(w, "a.depth.png"), _img(w, "a.depth.png"),
+                                                "--depth-scale", "0"], "argument --depth-scale: must be > 0"),
+    _flag("metric-depth-scale-nan", lambda w: ["metric", "depth-l1", _img(w, "a.depth.png"), _img(w, "a.depth.png"),
+                                               "--depth-scale", "nan"], "argument --depth-scale: must be > 0"),
+    _flag("perf-rays-zero", ["perf", "mapping", "--rays", "0"], "argument --rays: must be >= 1"),
+    _flag("perf-iters-zero", ["perf", "mapping", "--iters", "0"], "argument --iters: must be >= 1"),
+    _flag("perf-threads-negative", ["perf", "mapping", "--threads", "-2"], "argument --threads: must be >= 0"),
+    _flag("perf-frames-text", ["perf", "quality", "--frames", "ten"], "argument --frames: must be an integer"),
+    _flag("perf-truncation-negative", ["perf", "mapping", "--truncation", "-0.1"], "argument --truncation: must be >= 0"),
+    _flag("perf-scene-unknown", ["perf", "mapping", "--scene", "bogus", "--iters", "1"], "unknown scene 'bogus'"),
+    _flag("synth-frames-zero", lambda w: ["synth", "--out", str(w.tmp / "out"), "--frames", "0"],
+          "argument --frames: must be >= 1", after=no_out),
+    _flag("synth-size-tiny", lambda w: ["synth", "--out", str(w.tmp / "out"), "--size", "4x4"], "at least 8x8",
+          after=no_out),
+    _flag("synth-fov-wide", lambda w: ["synth", "--out", str(w.tmp / "out"), "--fov", "200"],
+          "argument --fov: must be < 180", after=no_out),
+    _flag("sweep-jobs-zero", lambda w: ["sweep", "--scenes", "synthetic/tiny", "--jobs", "0", "--out", str(w.tmp / "out")],
+          "argument --jobs: must be >= 1", after=no_out),
+    _flag("sweep-scene-unknown", lambda w: ["sweep", "--scenes", "bogus", "--out", str(w.tmp / "out")],
+          "unknown scene 'bogus'", after=no_out),
+    _flag("sweep-ablate-unknown", lambda w: ["sweep", "--scenes", "synthetic/tiny", "--ablate", "no-fun",
+                                             "--out", str(w.tmp / "out")], "unknown ablation 'no-fun'", after=no_out),
+    _flag("regress-only-unknown", lambda w: ["regress", "--only", "nosuch", "--out", str(w.tmp / "out")],
+          "no regression case 'nosuch'", after=no_out),
+    _flag("vocab-k-one", lambda w: ["vocab", "build", "--k", "1", "--out", str(w.tmp / "v.txt")],
+          "need 2 <= k <= 20"),
+    _flag("vocab-levels-eleven", lambda w: ["vocab", "build", "--levels", "11", "--out", str(w.tmp / "v.txt")],
+          "1 <= levels <= 10"),
+    _flag("vocab-out-suffix", lambda w: ["vocab", "build", "--out", str(w.tmp / "v.bin")], "must end in .txt"),
+    _flag("vocab-max-descriptors-zero", lambda w: ["vocab", "build", "--max-descriptors", "0", "--out", str(w.tmp / "v.txt")],
+          "argument --max-descriptors: must be >= 1"),
+    _flag("vocab-images-missing", lambda w: ["vocab", "build", "--images", str(w.tmp / "nope"), "--out", str(w.tmp / "v.txt")],
+          "image folder not found"),
+    _flag("calibrate-scene-unknown", ["calibrate", "color", "--scene", "bogus"], "unknown scene 'bogus'"),
+    _flag("calibrate-frames-zero", ["calibrate", "color", "--scene", "7scenes/redkitchen", "--frames", "0"],
+          "argument --frames: must be >= 1"),
+    _flag("calibrate-stride-negative", ["calibrate", "color", "--scene", "7scenes/redkitchen", "--stride", "-4"],
+          "argument --stride: must be >= 1"),
+]
+
+CASES: list[Case] = CONFIG_CASES + _text_cases() + METRIC_CASES + FLAG_CASES
+
+
+def _call(argv: list[str]) -> int:
+    try:
+        return bench_main(argv)
+    except SystemExit as e:  # argparse
+        return int(e.code or 0)
+
+
+def _check(case: Case, w: Work, capsys) -> None:
+    if case.setup is not None:
+        case.setup(w)
+    argv = case.argv(w)
+    rc = _call(argv)
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and "Traceback" not in out, err
+    assert rc == case.rc, f"exit {rc}, expected {case.rc}; stderr: {err}"
+    errors = [ln for ln in err.splitlines() if "error:" in ln]
+    assert len(errors) == 1, f"expected one error line, got: {err!r}"
+    needle = case.needle(w) if callable(case.needle) else case.needle
+    assert needle in errors[0], f"{needle!r} not in {errors[0]!r}"
+    if case.after is not None:
+        case.after(w)
+    nothing_written(w)
+
+
+@pytest.mark.parametrize("case", CASES, ids=[f"{c.cls}:{c.id}" for c in CASES])
+def test_hostile(case: Case, work: Work, capsys) -> None:
+    _check(case, work, capsys)
+
+
+class _DryWork(Work):
+    """A Work that touches nothing: to read each case's command line without running it."""
+
+    def __init__(self) -> None:
+        super().__init__(Path("/dry"), {}, None)
+
+    def copy(self, name: str) -> Path:
+        return self.tmp / name
+
+    def file(self, rel: str, data: bytes | str) -> Path:
+        return self.tmp / rel
+
+    def deny_read(self, path: Path) -> None:
+        pass
+
+
+COMMANDS = ("run", "eval", "report", "table", "metric", "data", "perf", "synth", "sweep", "regress", "vocab",
+            "calibrate")
+
+
+def test_table_covers_every_class_and_command():
+    dry = _DryWork()
+    dry.base = {"img": Path("/dry/img")}
+    by_cmd: dict[str, set[str]] = {}
+    for c in CASES:
+        by_cmd.setdefault(c.argv(dry)[0], set()).add(c.cls)
+    assert len(CASES) >= 80, len(CASES)
+    assert {"config", "text", "finished", "flags"} <= {c.cls for c in CASES}
+    missing = [cmd for cmd in COMMANDS if cmd not in by_cmd]
+    assert not missing, f"commands without a hostile case: {missing}"
