@@ -398,6 +398,10 @@ class _Replayer:
         try:
             self.rp.replay.run(self.consume, self.on_timing, plan=self.rp.plan[k0:], load=self.load, t_sim0=t_sim0)
             self.slam.finish()
+        except BaseException:  # Ctrl-C, a bad frame, a crash: stop mapping and the tracker before leaving
+            self.slam.abort()
+            self.tracker.close()
+            raise
         finally:
             self.bar.close()
             self.st.close()

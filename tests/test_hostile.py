@@ -419,3 +419,56 @@ def test_table_covers_every_class_and_command():
     assert {"config", "text", "finished", "flags"} <= {c.cls for c in CASES}
     missing = [cmd for cmd in COMMANDS if cmd not in by_cmd]
     assert not missing, f"commands without a hostile case: {missing}"
+
+
+# ----------------------------------------------------------------------------- signals (class 7)
+def _interrupt_run(out: Path, argv: list[str], rows: int = 3, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    """Start ``bench run`` in its own process group, wait for ``rows`` replayed frames, then send
+    SIGINT to the whole group (what Ctrl-C in a terminal does) and collect the result."""
+    import signal
+    import time
+
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    p = subprocess.Popen([sys.executable, "-m", "bench.cli", "run", *argv, "--mode", "realtime", "--quiet",
+                          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=env, start_new_session=True)
+    t0 = time.monotonic()
+    lat = out / "latency.csv"
+    while time.monotonic() - t0 < timeout and p.poll() is None:
+        if lat.is_file() and len(lat.read_text().splitlines()) > rows:
+            break
+        time.sleep(0.1)
+    assert p.poll() is None, f"run ended before it could be interrupted: {p.stderr.read()}"
+    os.killpg(p.pid, signal.SIGINT)
+    o, e = p.communicate(timeout=timeout)
+    return subprocess.CompletedProcess(p.args, p.returncode, o, e)
+
+
+def _assert_clean_interrupt(res: subprocess.CompletedProcess, out: Path) -> None:
+    assert res.returncode == 130, (res.returncode, res.stderr[-2000:])
+    assert "terminate called" not in res.stderr and "Traceback" not in res.stderr, res.stderr[-2000:]
+    assert res.stderr.strip().splitlines()[-1] == "bench run: interrupted"
+    assert not (out / "metrics.json").exists()  # an interrupted run is never a finished one
+
+
+def test_ctrl_c_realtime_with_mapper_thread_exits_130(base, tmp_path):
+    seq = shutil.copytree(base["seq"], tmp_path / "seq")
+    res = _interrupt_run(tmp_path / "out", ["--dataset", "synthetic", "--path", str(seq), "--tracker", "gt",
+                                            "--mapper", "ngel", "--speed", "0.2"], rows=2)
+    _assert_clean_interrupt(res, tmp_path / "out")
+
+
+TUM_SNIPPET = next((r / "shared" / "data" / "tum" / "rgbd_dataset_freiburg1_desk_snippet"
+                    for r in (REPO.parent, REPO.parent.parent) if (r / "shared" / "data").is_dir()), REPO / "absent")
+
+
+@pytest.mark.slow
+@pytest.mark.orb
+@pytest.mark.shared_data
+@pytest.mark.skipif(not TUM_SNIPPET.is_dir(), reason="no TUM snippet under /work/shared/data")
+def test_ctrl_c_realtime_orb_worker_exits_130(tmp_path):
+    """Before the fix: 'terminate called without an active exception', exit -6 (SIGABRT)."""
+    pytest.importorskip("pyorbslam3")
+    res = _interrupt_run(tmp_path / "out", ["--dataset", "tum", "--path", str(TUM_SNIPPET), "--tracker", "orb",
+                                            "--mapper", "ngel", "--speed", "0.5"], rows=2)
+    _assert_clean_interrupt(res, tmp_path / "out")

@@ -79,3 +79,17 @@ def test_records_round_trip_whole(tmp_path):
                     f"Keyframe.{field.name}"
             assert got.new_keyframes[0].frame is f  # the caller's own Frame object, not a copy
             assert got.new_keyframes[0].map_generation == 3
+
+
+def test_worker_ignores_ctrl_c(tmp_path):
+    """Ctrl-C reaches the whole process group; the worker must leave shutdown to the parent (a
+    KeyboardInterrupt in the child aborted ORB-SLAM3 with 'terminate called without an active exception')."""
+    import os
+    import signal
+    import time
+
+    with TrackerProcess(f"{__name__}:EchoTracker", log_path=tmp_path / "w.log") as tp:
+        os.kill(tp._proc.pid, signal.SIGINT)
+        time.sleep(0.3)
+        assert tp.alive
+        assert tp.track(_frame(0)).n_tracked_points == 321

@@ -41,6 +41,9 @@ def _resolve(factory: str | Callable[..., Any]) -> Callable[..., Any]:
 
 
 def _child(conn, factory, args, kwargs, log_path: str) -> None:  # pragma: no cover - runs in the child
+    # Ctrl-C reaches the whole process group: the parent decides (it closes the worker on the way
+    # out); a KeyboardInterrupt here would leave ORB-SLAM3's threads joinable and abort the process
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     sys.stdout.flush()
     sys.stderr.flush()
