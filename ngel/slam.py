@@ -102,14 +102,15 @@ class Slam:
     def pending(self) -> int:
         return self._q.qsize() if self.threaded else 0
 
-    def abort(self) -> None:
-        """Stop the mapping thread without draining its queue (after an error or Ctrl-C): the message
-        in progress finishes, queued ones are dropped. Returns once the thread has ended, so the
-        process never exits with the mapper inside native torch code."""
+    def abort(self, timeout: float = 5.0) -> None:
+        """Stop the mapping thread without draining its queue (after an error or Ctrl-C): queued
+        messages are dropped, the one in progress may finish within ``timeout`` seconds; after that
+        the (daemon) thread is left to end with the process, so Ctrl-C never waits for a whole
+        keyframe's training."""
         self._stop.set()
         if self._thread is not None:
             self._q.put(None)
-            self._thread.join()
+            self._thread.join(timeout)
             self._thread = None
 
     def finish(self) -> None:

@@ -357,7 +357,39 @@ FLAG_CASES = [
           "argument --stride: must be >= 1"),
 ]
 
-CASES: list[Case] = CONFIG_CASES + _text_cases() + METRIC_CASES + FLAG_CASES
+def _a_file(w: Work) -> Path:
+    return w.file("cfg/a_file", "not a folder\n")
+
+
+def file_intact(w: Work) -> None:
+    assert (w.tmp / "cfg" / "a_file").read_text() == "not a folder\n"
+
+
+OUT_CASES = [
+    Case("run-out-empty", "outdir", lambda w: _run(w)[:-1] + [""], "argument --out: is empty", after=no_out),
+    Case("run-out-is-file", "outdir", lambda w: _run(w)[:-1] + [str(_a_file(w))],
+         lambda w: f"{w.tmp / 'cfg' / 'a_file'}: --out is an existing file, expected a folder", after=file_intact),
+    Case("run-out-under-file", "outdir", lambda w: _run(w)[:-1] + [str(_a_file(w) / "run")],
+         lambda w: f"{w.tmp / 'cfg' / 'a_file'} is a file, not a folder", after=file_intact),
+    Case("synth-out-empty", "outdir", lambda w: ["synth", "--out", "", "--frames", "1"], "argument --out: is empty"),
+    Case("synth-out-under-file", "outdir", lambda w: ["synth", "--out", str(_a_file(w) / "seq"), "--frames", "1"],
+         lambda w: f"{w.tmp / 'cfg' / 'a_file'} is a file, not a folder", after=file_intact),
+    Case("synth-out-is-file", "outdir", lambda w: ["synth", "--out", str(_a_file(w)), "--frames", "1"],
+         "--out is an existing file", after=file_intact),
+    Case("table-out-under-file", "outdir", lambda w: ["table", "replica", "--runs", str(w.tmp / "runs"),
+                                                      "--out", str(_a_file(w) / "t")],
+         lambda w: f"{w.tmp / 'cfg' / 'a_file'} is a file, not a folder", after=file_intact),
+    Case("perf-out-empty", "outdir", lambda w: ["perf", "mapping", "--out", ""], "argument --out: is empty"),
+    Case("report-out-empty", "outdir", lambda w: ["report", str(w.tmp), "--out", ""], "argument --out: is empty"),
+    Case("vocab-out-empty", "outdir", lambda w: ["vocab", "build", "--out", ""], "argument --out: is empty"),
+    Case("regress-out-empty", "outdir", lambda w: ["regress", "--out", ""], "argument --out: is empty"),
+    Case("sweep-out-empty", "outdir", lambda w: ["sweep", "--scenes", "synthetic/tiny", "--out", ""],
+         "argument --out: is empty"),
+    Case("calibrate-out-empty", "outdir", lambda w: ["calibrate", "color", "--scene", "7scenes/redkitchen", "--out", ""],
+         "argument --out: is empty"),
+]
+
+CASES: list[Case] = CONFIG_CASES + _text_cases() + METRIC_CASES + FLAG_CASES + OUT_CASES
 
 
 def _call(argv: list[str]) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 from typing import Callable
 
 
@@ -33,3 +34,10 @@ positive_int = _number(int, 1)
 nonneg_int = _number(int, 0)
 positive_float = _number(float, 0, lo_open=True)
 nonneg_float = _number(float, 0)
+
+
+def out_path(text: str) -> Path:
+    """An output path; the empty string is refused (``Path("")`` would silently mean the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("is empty (an empty path would mean the current folder)")
+    return Path(text)

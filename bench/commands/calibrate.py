@@ -3,9 +3,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-from bench.commands._args import positive_int
+from bench.commands._args import out_path, positive_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -14,7 +13,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scene", required=True, help="scene name (configs/<dataset>/<scene>.yaml), e.g. 7scenes/redkitchen")
     p.add_argument("--frames", type=positive_int, default=300, help="use the first N frames")
     p.add_argument("--stride", type=positive_int, default=4, help="every n-th depth pixel")
-    p.add_argument("--out", type=Path, default=None, help="JSON output (default results/calibration/<scene>.json)")
+    p.add_argument("--out", type=out_path, default=None, help="JSON output (default results/calibration/<scene>.json)")
     p.set_defaults(func=run)
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from bench.commands._args import out_path
+
 KINDS = ("uncertainty", "lms-memory", "loop-closure", "mesh")
 
 
@@ -22,7 +24,7 @@ def register(sub) -> None:
     p.add_argument("kind", choices=KINDS)
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR",
                    help="run folder (lms-memory: the run with LMS, then the no-lms run)")
-    p.add_argument("--out", type=Path, help="PNG path (default RUN_DIR/figures/<kind>.png)")
+    p.add_argument("--out", type=out_path, help="PNG path (default RUN_DIR/figures/<kind>.png)")
     p.add_argument("--protocol", help="uncertainty: render protocol (default every<k>, else the first)")
     p.add_argument("--pose", choices=["gt", "est"], help="uncertainty: renders at GT or estimated poses (default gt)")
     p.add_argument("--loop", help="loop-closure: frame of the loop event (default the last)")

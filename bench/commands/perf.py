@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from bench.commands._args import nonneg_float, nonneg_int, positive_int
+from bench.commands._args import nonneg_float, nonneg_int, out_path, positive_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--iters-per-kf", type=nonneg_int, default=None, help="quality: iterations per keyframe")
     p.add_argument("--final-iters", type=nonneg_int, default=0, help="quality: extra iterations on all keyframes")
     p.add_argument("--stride", type=positive_int, default=2, help="quality: render every n-th pixel")
-    p.add_argument("--out", default=None, help="also save the JSON here (default results/perf/<what>_rays<M>.json)")
+    p.add_argument("--out", type=out_path, default=None, help="also save the JSON here (default results/perf/<what>_rays<M>.json)")
     p.set_defaults(func=run)
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from bench.commands._args import out_path
+
 
 def cmd_regress(args: argparse.Namespace) -> int:
     from bench import regression as rg
@@ -24,6 +26,6 @@ def register(sub) -> None:
     p = sub.add_parser("regress", help="metric regression check (CI): run fixed cases, compare with thresholds")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="cases YAML (default configs/regression.yaml)")
     p.add_argument("--only", action="append", metavar="NAME", help="run only this case (repeatable)")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="runs go to OUT/<case> (default results/regression)")
+    p.add_argument("--out", type=out_path, default=DEFAULT_OUT, help="runs go to OUT/<case> (default results/regression)")
     p.add_argument("--verbose", action="store_true", help="show the runs' progress and warnings")
     p.set_defaults(func=cmd_regress)

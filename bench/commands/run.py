@@ -5,7 +5,8 @@ import argparse
 import json
 from pathlib import Path
 
-from bench.commands._args import nonneg_int, positive_float, positive_int
+from bench.commands._args import nonneg_int, out_path, positive_float, positive_int
+from bench.io import check_out_path
 from bench.runner import run
 from bench.runspec import CONFIG_OPTIONS, default_out, run_config
 
@@ -28,7 +29,7 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vocab", help="ORB vocabulary (ORBvoc.txt format)")
     p.add_argument("--on-bad-frame", choices=["skip", "error"])
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any config field, e.g. mapper.train.iters_per_keyframe=20")
-    p.add_argument("--out", type=Path, help="run folder (default results/runs/<name>)")
+    p.add_argument("--out", type=out_path, help="run folder (default results/runs/<name>)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--if-present", action="store_true", help="skip (exit 0 with one line) when the dataset folder is absent")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
@@ -47,6 +48,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         cfg = config_from_args(args)
         out = args.out or default_out(cfg)
+        check_out_path(out, folder=True, what="--out")
         if args.if_present and cfg.dataset.kind != "synthetic":
             from bench.runner import resolve_path
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bench.commands._args import nonneg_int, positive_int
+from bench.commands._args import nonneg_int, out_path, positive_int
 from bench.runner import REPO
 
 
@@ -21,7 +21,7 @@ def add_sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--vocab", help="ORB vocabulary (ORBvoc.txt format)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override for every cell")
-    p.add_argument("--out", type=Path, help="sweep folder (default results/sweeps/<scenes>-<tracker>-<mapper>)")
+    p.add_argument("--out", type=out_path, help="sweep folder (default results/sweeps/<scenes>-<tracker>-<mapper>)")
     p.add_argument("--jobs", type=positive_int, default=1, help="cells run at once (threads per cell = cores // jobs)")
     p.add_argument("--executor", choices=["local", "ray"], default="local")
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray)")

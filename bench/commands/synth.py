@@ -3,10 +3,8 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
-from bench.commands._args import positive_float, positive_int
-from bench.errors import BenchError
+from bench.commands._args import out_path, positive_float, positive_int
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -29,7 +27,7 @@ def _fov(text: str) -> float:
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("synth", help="render a synthetic RGB-D sequence of a procedural room",
                               description=__doc__)
-    p.add_argument("--out", type=Path, required=True, help="output folder (replaced if it is a synthetic sequence)")
+    p.add_argument("--out", type=out_path, required=True, help="output folder (replaced if it is a synthetic sequence)")
     p.add_argument("--frames", type=positive_int, default=300)
     p.add_argument("--size", type=_size, default=(640, 480), help="WxH (default 640x480)")
     p.add_argument("--seed", type=int, default=0)
@@ -41,8 +39,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from bench.synth import generate
 
-    if args.frames < 1:
-        raise BenchError(f"--frames must be >= 1, got {args.frames}")
+    from bench.io import check_out_path
+
+    check_out_path(args.out, folder=True, what="--out")
     t0 = time.perf_counter()
     out = generate(args.out, frames=args.frames, size=args.size, seed=args.seed, loop=args.loop, fov_deg=args.fov)
     print(f"wrote {args.frames} frames {args.size[0]}x{args.size[1]} to {out.resolve()} "

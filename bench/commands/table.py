@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from bench.commands._args import out_path
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     from bench.tables import TABLES
@@ -11,7 +13,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("table", help="build a paper table (Markdown, CSV, LaTeX) from saved runs + quoted numbers")
     p.add_argument("name", choices=TABLES)
     p.add_argument("--runs", type=Path, default=Path("results/runs"), help="folder holding run folders")
-    p.add_argument("--out", type=Path, default=Path("results/tables"), help="output folder")
+    p.add_argument("--out", type=out_path, default=Path("results/tables"), help="output folder")
     p.add_argument("--synthetic", action="store_true", help="use runs on synthetic scenes (dataset.kind=synthetic)")
     p.set_defaults(func=main)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bench.commands._args import positive_int
+from bench.commands._args import out_path, positive_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -16,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--k", type=int, default=None, help="branching factor (default 10)")
     b.add_argument("--levels", type=int, default=None, help="tree depth L (default 6; ORB-SLAM3 needs >= 5)")
     b.add_argument("--max-descriptors", type=positive_int, default=None, help="subsample to at most N descriptors")
-    b.add_argument("--out", type=Path, default=None, help="output .txt (default: <cache>/orbvoc_ngel_k10L6.txt)")
+    b.add_argument("--out", type=out_path, default=None, help="output .txt (default: <cache>/orbvoc_ngel_k10L6.txt)")
     b.add_argument("--seed", type=int, default=None)
     b.add_argument("--force", action="store_true", help="rebuild even if the output exists and validates")
     b.set_defaults(func=_build)
