@@ -49,9 +49,12 @@ class Work:
 
     def copy(self, name: str) -> Path:
         """A private copy of fixture ``name`` (same folder name: layouts read it, e.g. TUM's camera)."""
-        dst = self.tmp / self.base[name].name
+        src = self.base[name]
+        if callable(src):  # built on first use (finished runs), then kept for the session
+            src = self.base[name] = src()
+        dst = self.tmp / src.name
         if not dst.exists():
-            shutil.copytree(self.base[name], dst)
+            shutil.copytree(src, dst, symlinks=True)
         return dst
 
     def file(self, rel: str, data: bytes | str) -> Path:
@@ -103,6 +106,18 @@ def base(tmp_path_factory) -> dict[str, Path]:
     _png(imgs / "a.depth.png", rng.integers(1000, 5000, (16, 16), dtype=np.uint16))
     _png(imgs / "zero.depth.png", np.zeros((16, 16), np.uint16))
     (imgs / "junk.png").write_bytes(RANDOM)
+
+    def finished_run() -> Path:
+        """A finished run with renders and a mesh (octree mapper, a few iterations)."""
+        d = root / "finished"
+        argv = ["run", "--dataset", "synthetic", "--path", str(out["seq"]), "--tracker", "gt", "--mapper", "octree",
+                "--quiet", "--out", str(d), "--set", "tracker.keyframe_every=3", "--set", "eval.lpips=false",
+                "--set", "mapper.train.iters_per_keyframe=2", "--set", "mapper.train.rays_per_iter=256",
+                "--set", "eval.n_random=3", "--set", "eval.every=2", "--set", "eval.mesh_samples=2000"]
+        assert _call(argv) == 0, "building the finished-run fixture failed"
+        return d
+
+    out["finished"] = finished_run  # type: ignore[assignment]
     return out
 
 
@@ -144,7 +159,7 @@ def no_out(w: Work) -> None:
 
 def nothing_written(w: Work) -> None:
     """Only the fixtures the case copied in are in tmp (nothing written to the working folder)."""
-    allowed = {p.name for p in w.base.values()} | {"cfg"}
+    allowed = {p.name if isinstance(p, Path) else k for k, p in w.base.items()} | {"cfg", "out"}
     extra = [p.name for p in w.tmp.iterdir() if p.name not in allowed]
     assert not extra, f"written outside the output folder: {extra}"
 
@@ -389,7 +404,196 @@ OUT_CASES = [
          "argument --out: is empty"),
 ]
 
-CASES: list[Case] = CONFIG_CASES + _text_cases() + METRIC_CASES + FLAG_CASES + OUT_CASES
+# ----------------------------------------------------------------------------- run folders
+def _finished(w: Work) -> Path:
+    return w.copy("finished")
+
+
+def _killed(w: Work) -> Path:
+    """A run stopped at frame 4 (a bad frame, --on-bad-frame error) after a checkpoint at every
+    keyframe: a checkpoint and logs, no finished summary. The frame is then repaired."""
+    seq = w.copy("seq")
+    img = seq / "results" / "frame000004.jpg"
+    good = img.read_bytes()
+    img.write_bytes(b"junk")
+    rc = _call(_run(w, "--on-bad-frame", "error", "--set", "tracker.keyframe_every=1", "--set", "checkpoint_every=1"))
+    assert rc == 2
+    img.write_bytes(good)
+    assert (w.tmp / "out" / "checkpoint.pt").is_file()
+    return w.tmp / "out"
+
+
+def _without_summary(w: Work) -> Path:
+    """What ``kill -9`` leaves: the killed run's folder without any summary record."""
+    d = _killed(w)
+    (d / "metrics.json").unlink(missing_ok=True)
+    return d
+
+
+def unchanged(name: str) -> Callable[[Work], None]:
+    """The folder ``w.tmp/<name>`` has no new files (nothing written into what was refused)."""
+    def check(w: Work) -> None:
+        d = w.tmp / name
+        for f in ("eval.json", "report.html"):
+            assert not (d / f).exists(), f"{f} written into a refused folder"
+    return check
+
+
+def metrics_kept(w: Work) -> None:
+    import json
+
+    m = json.loads((w.tmp / "finished" / "metrics.json").read_text())
+    assert m["status"] == "finished" and m["n_frames"] == 6
+
+
+def status_failed(w: Work) -> None:
+    import json
+
+    m = json.loads((w.tmp / "out" / "metrics.json").read_text())
+    assert m["status"] == "failed" and "ate_rmse_cm" not in m, m
+
+
+def _truncate(w: Work) -> list[str]:
+    d = _killed(w)
+    lat = d / "latency.csv"
+    lat.write_bytes(lat.read_bytes()[:40])  # shorter than the checkpoint says (power loss)
+    return ["run", "--resume", str(d), "--quiet"]
+
+
+def _stray_tmp(w: Work) -> list[str]:
+    d = _killed(w)
+    (d / ".checkpoint.pt.x1y2.tmp").write_bytes(b"half a checkpoint")
+    return ["run", "--resume", str(d), "--quiet"]
+
+
+def tmp_gone(w: Work) -> None:
+    d = w.tmp / "out"
+    assert not list(d.glob("*.tmp")) and not list(d.glob(".*.tmp")), "stray temp file left"
+    assert (d / "metrics.json").is_file()
+    assert "removed stray temp file .checkpoint.pt.x1y2.tmp" in (d / "run.log").read_text()
+
+
+def _all_bad(w: Work) -> list[str]:
+    seq = w.copy("seq")
+    for img in (seq / "results").glob("frame*.jpg"):
+        img.write_bytes(b"junk")
+    return _run(w)
+
+
+def _no_gt_poses(w: Work) -> list[str]:
+    """Every GT pose invalid (NaN): the GT tracker has nothing to track."""
+    seq = w.copy("seq")
+    n = len((seq / "traj.txt").read_text().splitlines())
+    (seq / "traj.txt").write_text(" ".join(["nan"] * 16) + "\n" * 1 + (" ".join(["nan"] * 16) + "\n") * (n - 1))
+    return _run(w)
+
+
+def _lock_held(w: Work) -> list[str]:
+    from bench.outdir import guard_run_folder
+
+    d = _finished(w)
+    g = guard_run_folder(d, resume=True)
+    g.__enter__()
+    w.mp.setattr(sys.modules[__name__], "_HELD", g, raising=False)  # released when the test ends
+    return _run(w)[:-1] + [str(d), "--overwrite"]
+
+
+def _disk_full(w: Work) -> list[str]:
+    """ENOSPC when the new run writes its final trajectory, while replacing a finished run."""
+    import errno
+
+    import bench.io as bio
+
+    real = bio.os.replace
+
+    def replace(src, dst, *a, **k):
+        if str(dst).endswith("traj_est.tum"):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(src, dst, *a, **k)
+
+    _finished(w)
+    w.mp.setattr(bio.os, "replace", replace)
+    return _run(w)[:-1] + [str(w.tmp / "finished"), "--overwrite"]
+
+
+def old_run_intact(w: Work) -> None:
+    d = w.tmp / "finished"
+    metrics_kept(w)
+    assert (d / "renders").is_dir() and (d / "mesh.ply").is_file() and not (d / ".replaced").exists()
+
+
+def _corrupt_metrics(w: Work) -> Path:
+    d = _finished(w)
+    (d / "metrics.json").write_text('{"status": "finished", "ate_rmse_cm": ')
+    return d
+
+
+def _failed_summary(w: Work) -> Path:
+    d = _finished(w)
+    (d / "metrics.json").write_text('{"status": "failed", "error": "frame 4: bad"}\n')
+    return d
+
+
+def _no_protocol_renders(w: Work) -> Path:
+    d = _finished(w)
+    shutil.rmtree(d / "renders" / "random3")
+    return d
+
+
+def _runs_root(w: Work, make: Callable[[Work], Path]) -> list[str]:
+    d = make(w)
+    return ["table", "replica", "--synthetic", "--runs", str(d.parent), "--out", str(w.tmp / "out")]
+
+
+RUN_FOLDER_CASES = [
+    Case("run-into-finished-run", "outdir", lambda w: _run(w)[:-1] + [str(_finished(w))],
+         "holds a finished run; pass --overwrite to replace it", after=metrics_kept),
+    Case("run-into-killed-run", "outdir", lambda w: _run(w)[:-1] + [str(_without_summary(w))],
+         "holds a running run; pass --overwrite to replace it (or --resume"),
+    Case("run-into-dataset-folder", "outdir", lambda w: _run(w)[:-1] + [str(w.copy("tum")), "--overwrite"],
+         "non-empty folder that is not a run folder; not writing into it"),
+    Case("run-locked-folder", "outdir", _lock_held, "is writing this folder", after=metrics_kept),
+    Case("run-disk-full-keeps-old-run", "outdir", _disk_full, "traj_est.tum: could not write (No space left on device)",
+         after=old_run_intact),
+    Case("resume-finished", "resume", lambda w: ["run", "--resume", str(_finished(w))], "run already finished",
+         after=metrics_kept),
+    Case("resume-no-checkpoint", "resume", lambda w: ["run", "--resume", str(_failed_summary(w))],
+         "checkpoint.pt: no checkpoint to resume from"),
+    Case("resume-not-a-run", "resume", lambda w: ["run", "--resume", str(w.copy("seq"))], "not a run folder"),
+    Case("resume-log-shorter-than-checkpoint", "resume", _truncate,
+         "latency.csv: 40 bytes, but the checkpoint recorded"),
+    Case("resume-stray-temp-file", "resume", _stray_tmp, "results:", rc=0, after=tmp_gone),
+    Case("eval-empty-folder", "finished", lambda w: ["eval", str((w.tmp / "cfg").mkdir(parents=True) or w.tmp / "cfg")],
+         "not a run folder", after=unchanged("cfg")),
+    Case("eval-dataset-folder", "finished", lambda w: ["eval", str(w.copy("seq"))], "not a run folder",
+         after=unchanged("synthetic")),
+    Case("eval-killed-run", "finished", lambda w: ["eval", str(_without_summary(w))],
+         "not a finished run (running or killed", after=unchanged("out")),
+    Case("eval-failed-run", "finished", lambda w: ["eval", str(_failed_summary(w))], "run failed (frame 4: bad)",
+         after=unchanged("finished")),
+    Case("eval-corrupt-metrics", "finished", lambda w: ["eval", str(_corrupt_metrics(w))],
+         "metrics.json: not valid JSON", after=unchanged("finished")),
+    Case("eval-protocol-renders-missing", "finished", lambda w: ["eval", str(_no_protocol_renders(w))],
+         "renders/random3: missing", after=unchanged("finished")),
+    Case("report-empty-folder", "finished", lambda w: ["report", str((w.tmp / "cfg").mkdir(parents=True) or w.tmp / "cfg")],
+         "not a run folder", after=unchanged("cfg")),
+    Case("report-dataset-folder", "finished", lambda w: ["report", str(w.copy("seq"))], "not a run folder",
+         after=unchanged("synthetic")),
+    Case("report-killed-run", "finished", lambda w: ["report", str(_without_summary(w))], "not a finished run",
+         after=unchanged("out")),
+    Case("report-corrupt-metrics", "finished", lambda w: ["report", str(_corrupt_metrics(w))],
+         "metrics.json: not valid JSON", after=unchanged("finished")),
+    Case("table-leaves-out-killed-run", "finished", lambda w: _runs_root(w, _without_summary),
+         "left out 1 run folder", rc=0),
+    Case("table-names-corrupt-metrics", "finished", lambda w: _runs_root(w, _corrupt_metrics),
+         "metrics.json: not valid JSON", rc=0),
+    Case("table-leaves-out-failed-run", "finished", lambda w: _runs_root(w, _failed_summary), "failed", rc=0),
+    Case("run-all-frames-skipped", "nothing", _all_bad, "no frame was tracked: 6 skipped", after=status_failed),
+    Case("run-nothing-tracked", "nothing", _no_gt_poses, "no frame was tracked: 0 skipped, 6 lost",
+         after=status_failed),
+]
+
+CASES: list[Case] = CONFIG_CASES + _text_cases() + METRIC_CASES + FLAG_CASES + OUT_CASES + RUN_FOLDER_CASES
 
 
 def _call(argv: list[str]) -> int:
@@ -403,14 +607,19 @@ def _check(case: Case, w: Work, capsys) -> None:
     if case.setup is not None:
         case.setup(w)
     argv = case.argv(w)
+    capsys.readouterr()  # what building the case's fixtures printed
     rc = _call(argv)
     out, err = capsys.readouterr()
     assert "Traceback" not in err and "Traceback" not in out, err
     assert rc == case.rc, f"exit {rc}, expected {case.rc}; stderr: {err}"
-    errors = [ln for ln in err.splitlines() if "error:" in ln]
-    assert len(errors) == 1, f"expected one error line, got: {err!r}"
     needle = case.needle(w) if callable(case.needle) else case.needle
-    assert needle in errors[0], f"{needle!r} not in {errors[0]!r}"
+    errors = [ln for ln in err.splitlines() if "error:" in ln]
+    if case.rc == 0:  # accepted with a note on stdout (tables leaving a folder out, resume cleaning up)
+        assert not errors, err
+        assert needle in out, f"{needle!r} not in stdout {out!r}"
+    else:
+        assert len(errors) == 1, f"expected one error line, got: {err!r}"
+        assert needle in errors[0], f"{needle!r} not in {errors[0]!r}"
     if case.after is not None:
         case.after(w)
     nothing_written(w)
@@ -504,3 +713,17 @@ def test_ctrl_c_realtime_orb_worker_exits_130(tmp_path):
     res = _interrupt_run(tmp_path / "out", ["--dataset", "tum", "--path", str(TUM_SNIPPET), "--tracker", "orb",
                                             "--mapper", "ngel", "--speed", "0.5"], rows=2)
     _assert_clean_interrupt(res, tmp_path / "out")
+
+
+# ----------------------------------------------------------------------------- GT warnings in the run log (class 8)
+def test_invalid_gt_pose_is_warned_in_run_log(work, capsys):
+    seq = work.copy("seq")
+    rows = (seq / "traj.txt").read_text().splitlines()
+    rows[2] = " ".join(["nan"] * 16)
+    (seq / "traj.txt").write_text("\n".join(rows) + "\n")
+    assert _call(_run(work)) == 0
+    log = (work.tmp / "out" / "run.log").read_text()
+    assert "no GT pose for frame 2: frame 2" in log
+    assert "1 of 6 replayed frames have no valid GT pose" in log
+    _call(["data", "check", "--path", str(seq)])
+    assert "frame 2" in capsys.readouterr().out  # the same warning as `bench data check` gives
