@@ -206,7 +206,8 @@ def run_case(case: Case, out_root: str | Path = DEFAULT_OUT, quiet: bool = True)
     out = Path(out_root) / case.name
     try:
         cfg = run_config(run_options(case.run))
-        res = runner.run(cfg, out, quiet=quiet, resample=not case.run.get("no_resample", False))
+        res = runner.run(cfg, out, quiet=quiet, resample=not case.run.get("no_resample", False),
+                         overwrite=True)  # the regression owns OUT/<case>
     except Exception as e:  # noqa: BLE001 - reported as the case's error, the other cases still run
         from bench import io
 

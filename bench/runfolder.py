@@ -23,6 +23,8 @@ Files (names are the constants below; all whole-file writes are atomic, see :mod
 ``checkpoint.pt``           runner      resume state (lock-step only; removed when the run finishes)
 ``metrics.json``            runner      the **summary record** (written last)
 ``eval.json``               evaluator   the **evaluation record** (``bench eval`` rewrites it)
+``.lock``                   runner      ``flock``-ed by the process writing the folder (holds its pid)
+``.replaced/``              runner      an older run's files while ``--overwrite`` replaces it
 ==========================  ==========  =================================================================
 
 TUM trajectories: one line ``t tx ty tz qx qy qz qw`` per pose, camera-to-world, metres, OpenCV axes.
@@ -81,6 +83,8 @@ RENDERS = "renders"
 GT_FRAMES = "gt_frames"
 LOOP_RENDERS = "loop"
 FRAMES_TXT = "frames.txt"
+LOCK = ".lock"  # see bench.outdir
+REPLACED = ".replaced"
 APPEND_LOGS = (LATENCY, LATENCY_KF, TRAJ_ONLINE, MEMORY)  # flushed per line; truncated on resume
 RENDER_SUFFIXES = (".rgb.png", ".depth.png", ".unc.npy", ".submap.png")
 
@@ -204,6 +208,40 @@ def run_status(run_dir: str | Path) -> str | None:
 def is_finished_run(run_dir: str | Path) -> bool:
     """True when the runner completed this folder (its summary record says finished)."""
     return run_status(run_dir) == FINISHED
+
+
+def unfinished_reason(run_dir: str | Path) -> str | None:
+    """None for a finished run, else why ``run_dir`` is not one (one line naming the folder or file):
+    not a folder, not a run folder, running or killed, failed (with its error), or a summary record
+    that is not a JSON object. The one test evaluators, reports, tables and sweeps apply."""
+    d = Path(run_dir)
+    if not d.is_dir():
+        return f"{d}: not a folder"
+    p = d / SUMMARY
+    if not p.is_file():
+        if not (d / CONFIG).is_file():
+            return f"{d}: not a run folder (no {CONFIG}, no {SUMMARY})"
+        return f"{d}: not a finished run (running or killed: no {SUMMARY}; continue it with bench run --resume)"
+    try:
+        rec = json.loads(read_text(p, "summary record"))
+    except ValueError as e:
+        return f"{p}: not valid JSON ({str(e).splitlines()[0]})"
+    if not isinstance(rec, dict):
+        return f"{p}: not a JSON object"
+    status = rec.get("status", FINISHED)
+    if status == FAILED:
+        return f"{d}: run failed ({rec.get('error') or 'no error recorded'})"
+    if status != FINISHED:
+        return f"{d}: not a finished run (status {status!r})"
+    return None
+
+
+def require_finished(run_dir: str | Path) -> Path:
+    """``run_dir`` as a Path when it is a finished run, else BenchError with :func:`unfinished_reason`."""
+    why = unfinished_reason(run_dir)
+    if why is not None:
+        raise BenchError(why)
+    return Path(run_dir)
 
 
 def read_config(run_dir: str | Path) -> dict[str, Any] | None:

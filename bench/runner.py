@@ -184,16 +184,41 @@ def _load_checkpoint(out: Path) -> dict:
         raise BenchError(f"{path}: unreadable checkpoint ({type(e).__name__}: {e})") from None
 
 
+def _check_resumable(out: Path, ckpt: dict) -> None:
+    """The folder still holds what the checkpoint recorded: every append-only log at least as long
+    as it was at the checkpoint (logs are flushed, not synced: a power loss can cut them)."""
+    for name, size in ckpt["logs"].items():
+        p = out / name
+        have = p.stat().st_size if p.is_file() else None
+        if have is None or have < size:
+            what = "missing" if have is None else f"{have} bytes"
+            raise BenchError(f"{p}: {what}, but the checkpoint recorded {size} bytes (rows were lost, e.g. at a "
+                             f"power loss); this run cannot be resumed: rerun it with --overwrite")
+
+
+def _remove_stray_temps(out: Path, log: logging.Logger) -> None:
+    """Temp files of atomic writes cut short by a kill (``.<name>.<random>.tmp``), removed and logged."""
+    for p in sorted(out.rglob(".*.tmp")):
+        if p.is_file() and rf.REPLACED not in p.relative_to(out).parts:
+            p.unlink()
+            log.warning(f"removed stray temp file {p.relative_to(out)} (a write interrupted by the kill)")
+
+
 def resume(run_dir: Path, quiet: bool = False) -> RunResult:
-    """Continue a run from its last checkpoint (``bench run --resume RUN_DIR``)."""
+    """Continue a run from its last checkpoint (``bench run --resume RUN_DIR``), after checking that
+    the folder is an unfinished run nobody else is writing and that its logs match the checkpoint."""
+    from bench.outdir import guard_run_folder
     from ngel.config import load_config
 
     run_dir = Path(run_dir)
-    if rf.is_finished_run(run_dir):
-        raise BenchError(f"{run_dir}: run already finished ({rf.SUMMARY} says {rf.FINISHED})")
-    cfg = load_config(run_dir / rf.CONFIG)
-    ck = _load_checkpoint(run_dir)
-    return run(cfg, run_dir, quiet=quiet, resample=ck["resample"], _ckpt=ck)
+    with guard_run_folder(run_dir, resume=True):
+        if rf.is_finished_run(run_dir):
+            raise BenchError(f"{run_dir}: run already finished ({rf.SUMMARY} says {rf.FINISHED})")
+        cfg = load_config(run_dir / rf.CONFIG)
+        ck = _load_checkpoint(run_dir)
+        _check_resumable(run_dir, ck)
+        rp = _plan_replay(cfg, ck["resample"])
+        return _run_in(cfg, run_dir, rp, quiet, ck["resample"], ck)
 
 
 def _prepare_folder(cfg: RunConfig, out: Path, ckpt: dict | None, quiet: bool) -> logging.Logger:
@@ -212,6 +237,8 @@ def _prepare_folder(cfg: RunConfig, out: Path, ckpt: dict | None, quiet: bool) -
     log = _logger(out, quiet)
     if ckpt is None:
         rf.write_config(out, dump_yaml(cfg))
+    else:
+        _remove_stray_temps(out, log)
     return log
 
 
@@ -232,10 +259,12 @@ class _ReplayPlan:
     replay: Replay
     plan: list[tuple[int, float]]  # (sequence position, scheduled simulated time [s])
     fps: float
+    summary: str  # one log line describing the replay
 
 
-def _plan_replay(cfg: RunConfig, resample: bool, log: logging.Logger) -> _ReplayPlan:
-    """Stage 3: open the sequence, choose the replayed positions and their release times."""
+def _plan_replay(cfg: RunConfig, resample: bool) -> _ReplayPlan:
+    """Stage 0 (before any folder is made, so a bad request leaves nothing behind): open the
+    sequence, choose the replayed positions and their release times."""
     from bench.loaders import open_sequence
 
     dcfg = cfg.dataset
@@ -257,11 +286,29 @@ def _plan_replay(cfg: RunConfig, resample: bool, log: logging.Logger) -> _Replay
     ts = np.array([seq.timestamp(p) for p in positions_all])
     replay = Replay(ts, cfg.replay.rate_hz, cfg.replay.mode, cfg.replay.speed, resample=resample)
     plan = [(positions_all[i], s) for i, s in replay.plan]
-    log.info(f"sequence {seq.kind} {seq.path}: {n_total} frames, replaying {len(plan)} "
-             f"({cfg.replay.mode}, {cfg.replay.rate_hz} Hz, resample={resample})")
+    summary = (f"sequence {seq.kind} {seq.path}: {n_total} frames, replaying {len(plan)} "
+               f"({cfg.replay.mode}, {cfg.replay.rate_hz} Hz, resample={resample})")
     dts = np.diff([seq.timestamp(p) for p, _ in plan])
     fps = float(1.0 / np.median(dts)) if len(dts) and np.median(dts) > 0 else cfg.replay.rate_hz
-    return _ReplayPlan(seq, replay, plan, fps)
+    return _ReplayPlan(seq, replay, plan, fps, summary)
+
+
+MAX_WARNED = 20  # per-frame GT warnings shown on the console; all of them go to run.log
+
+
+def _log_data_warnings(rp: _ReplayPlan, log: logging.Logger) -> None:
+    """The loader's notes and every replayed frame without a valid GT pose, in ``run.log`` (the same
+    warnings ``bench data check`` reports), then one count line."""
+    per_frame = getattr(rp.seq, "pose_warnings", {})
+    for w in getattr(rp.seq, "warnings", []):
+        if w not in per_frame.values():
+            log.warning(f"data: {w}")
+    bad = sorted({p for p, _ in rp.plan if p in per_frame})
+    for i, p in enumerate(bad):
+        (log.warning if i < MAX_WARNED else log.info)(f"no GT pose for frame {p}: {per_frame[p]}")
+    if bad:
+        log.warning(f"{len(bad)} of {len({p for p, _ in rp.plan})} replayed frames have no valid GT pose "
+                    f"(tracked, but left out of ATE)")
 
 
 def _build_components(cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState, ckpt: dict | None,
@@ -471,14 +518,25 @@ def _evaluate(out: Path, metrics: dict[str, Any], log: logging.Logger, t_wall0: 
     return metrics
 
 
-def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _ckpt: dict | None = None) -> RunResult:
-    """One run of ``cfg`` into the run folder ``out`` (stages above, in order). On an error the summary
-    record is written with status ``failed`` (no metrics) and the exception propagates; an interrupt
-    (Ctrl-C, a signal) leaves the folder unfinished, to resume from its checkpoint."""
+def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, overwrite: bool = False) -> RunResult:
+    """One run of ``cfg`` into the run folder ``out`` (stages above, in order). The sequence and the
+    requested frames are checked before the folder is touched; the folder is guarded by
+    :func:`bench.outdir.guard_run_folder` (refused when it holds a run unless ``overwrite``; locked;
+    an old run is replaced only when this one has finished). On an error the summary record is
+    written with status ``failed`` (no metrics) and the exception propagates; an interrupt (Ctrl-C,
+    a signal) leaves the folder unfinished, to resume from its checkpoint."""
+    from bench.outdir import guard_run_folder
+
     out = Path(out)
+    rp = _plan_replay(cfg, resample)
+    with guard_run_folder(out, overwrite=overwrite):
+        return _run_in(cfg, out, rp, quiet, resample, None)
+
+
+def _run_in(cfg: RunConfig, out: Path, rp: _ReplayPlan, quiet: bool, resample: bool, _ckpt: dict | None) -> RunResult:
     log = _prepare_folder(cfg, out, _ckpt, quiet)
     try:
-        return _run_stages(cfg, out, log, quiet, resample, _ckpt)
+        return _run_stages(cfg, out, log, quiet, resample, _ckpt, rp)
     except Exception as e:
         if not rf.is_finished_run(out):
             try:
@@ -489,14 +547,18 @@ def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _
 
 
 def _run_stages(cfg: RunConfig, out: Path, log: logging.Logger, quiet: bool, resample: bool,
-                ckpt: dict | None) -> RunResult:
+                ckpt: dict | None, rp: _ReplayPlan) -> RunResult:
     t_wall0 = time.perf_counter()
     _seed_everything(cfg)
-    rp = _plan_replay(cfg, resample, log)
+    log.info(rp.summary)
+    _log_data_warnings(rp, log)
     st = _RunState(out)
     tracker, mapper, k0, t_sim0 = _build_components(cfg, rp, out, st, ckpt, log)
     _wire_mapper(cfg, mapper, out, rp.seq)
     final = _Replayer(cfg, rp, out, st, tracker, mapper, log, resample, k0, quiet).run(k0, t_sim0)
+    if not final:  # a run that measured nothing is a failed run, never a finished one
+        raise BenchError(f"no frame was tracked: {st.n_skipped} skipped, {st.n_lost} lost of the {len(rp.plan)} "
+                         f"replayed frames; nothing to evaluate")
     _write_trajectories(out, final, st)
     metrics = _run_stats(cfg, rp, out, st, mapper, final, k0, ckpt is not None, log, quiet)
     metrics = _evaluate(out, metrics, log, t_wall0)

@@ -159,7 +159,7 @@ def execute_run(cfg, run_dir: Path) -> dict:
     """Default cell body: ``bench.runner.run`` into ``run_dir``, quiet."""
     from bench import runner
 
-    return dict(runner.run(cfg, run_dir, quiet=True).metrics)
+    return dict(runner.run(cfg, run_dir, quiet=True, overwrite=True).metrics)  # the sweep owns its cell folders
 
 
 def run_cell(cell: Cell, run_dir: str, threads: int, execute: Execute = execute_run) -> CellResult:

@@ -107,17 +107,24 @@ def load_run(run_dir: Path) -> RunInfo | None:
                    device=str(values.get("machine") or cfg.get("device") or "cpu"), values=values)
 
 
-def discover_runs(root: Path) -> list[RunInfo]:
+def discover_runs(root: Path, left_out: list[str] | None = None) -> list[RunInfo]:
+    """Finished runs under ``root`` (up to 3 folders deep). Every other folder holding a
+    ``config.yaml`` (killed, failed, a corrupt ``metrics.json``) is never a row: why it was left out
+    goes to ``left_out`` (:func:`bench.runfolder.unfinished_reason`)."""
     root = Path(root)
     if not root.is_dir():
         return []
     runs = []
     for cfg in sorted(root.rglob(rf.CONFIG)):
-        if len(cfg.relative_to(root).parts) > 4:
+        rel = cfg.relative_to(root).parts
+        if len(rel) > 4 or any(p.startswith(".") for p in rel[:-1]):  # hidden: e.g. a run being replaced
             continue
-        r = load_run(cfg.parent)
+        why = rf.unfinished_reason(cfg.parent)
+        r = load_run(cfg.parent) if why is None else None
         if r is not None:
             runs.append(r)
+        elif left_out is not None:
+            left_out.append(why or f"{cfg.parent}: no metrics")
     return runs
 
 
@@ -428,10 +435,13 @@ def machine_note(rows: list[dict[str, Any]]) -> str:
 def build_table(name: str, runs_root: Path, synthetic: bool = False) -> tuple[Table, list[RunInfo]]:
     if name not in BUILDERS:
         raise BenchError(f"unknown table {name!r} (choose from {', '.join(TABLES)})")
-    runs = select_runs(name, discover_runs(runs_root), synthetic)
+    left_out: list[str] = []
+    runs = select_runs(name, discover_runs(runs_root, left_out), synthetic)
     t = BUILDERS[name](runs, synthetic)
     t.notes.insert(0, machine_note(t.rows))
     t.notes.extend(QUOTED_NOTES.get(name, []))
+    if left_out:
+        t.notes.append(f"left out {len(left_out)} run folder(s) that are not finished runs: " + "; ".join(left_out))
     return t, runs
 
 

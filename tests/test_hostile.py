@@ -507,7 +507,7 @@ def _disk_full(w: Work) -> list[str]:
     real = bio.os.replace
 
     def replace(src, dst, *a, **k):
-        if str(dst).endswith("traj_est.tum"):
+        if Path(src).name.startswith(".traj_est.tum."):  # the atomic writer's rename of its temp file
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(src, dst, *a, **k)
 
@@ -519,7 +519,7 @@ def _disk_full(w: Work) -> list[str]:
 def old_run_intact(w: Work) -> None:
     d = w.tmp / "finished"
     metrics_kept(w)
-    assert (d / "renders").is_dir() and (d / "mesh.ply").is_file() and not (d / ".replaced").exists()
+    assert (d / "renders" / "random3").is_dir() and (d / "config.yaml").is_file() and not (d / ".replaced").exists()
 
 
 def _corrupt_metrics(w: Work) -> Path:
@@ -542,7 +542,7 @@ def _no_protocol_renders(w: Work) -> Path:
 
 def _runs_root(w: Work, make: Callable[[Work], Path]) -> list[str]:
     d = make(w)
-    return ["table", "replica", "--synthetic", "--runs", str(d.parent), "--out", str(w.tmp / "out")]
+    return ["table", "replica", "--synthetic", "--runs", str(d.parent), "--out", str(w.tmp / "cfg" / "tables")]
 
 
 RUN_FOLDER_CASES = [

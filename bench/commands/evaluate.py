@@ -17,8 +17,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from bench import runfolder as rf
     from bench.eval.evaluate import evaluate_run
 
+    rf.require_finished(args.run_dir)  # never evaluate (or write eval.json into) what is not a finished run
     res = evaluate_run(args.run_dir, with_lpips=False if args.no_lpips else None, mesh_samples=args.mesh_samples)
     print(json.dumps(res, indent=2, sort_keys=True))
     return 0

@@ -15,7 +15,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from bench import runfolder as rf
     from bench.report import write_report
 
+    rf.require_finished(args.run_dir)
     print(write_report(args.run_dir, args.out))
     return 0

@@ -123,6 +123,28 @@ def _trajectory(run_dir: Path, res: dict, notes: list[str]) -> None:
             notes.append(f"ate_kf skipped: {e}")
 
 
+def _check_protocols(run_dir: Path, ev_cfg: dict) -> None:
+    """Every render protocol the config asked for is there, with the same pose sources as the
+    others: a missing one is an error naming it, not a silent switch of the headline protocol."""
+    root = run_dir / rf.RENDERS
+    if not root.is_dir():
+        return
+    want = []
+    n_random, every = int(ev_cfg.get("n_random", 0) or 0), int(ev_cfg.get("every", 0) or 0)
+    if n_random > 0:
+        want.append((f"random{n_random}", f"eval.n_random={n_random}"))
+    if every > 0:
+        want.append((f"every{every}", f"eval.every={every}"))
+    poses = {p.parent.name: {q for q in POSES if (p.parent / q).is_dir()} for p in root.glob(f"*/{rf.FRAMES_TXT}")}
+    seen = set().union(*poses.values()) if poses else set()
+    for proto, why in want:
+        if proto not in poses:
+            raise BenchError(f"{root / proto}: missing ({why} in {rf.CONFIG}); the headline metrics would silently "
+                             f"come from another protocol")
+        for q in sorted(seen - poses[proto]):
+            raise BenchError(f"{root / proto / q}: missing (the other protocols have '{q}' renders)")
+
+
 def _renders(run_dir: Path, res: dict, notes: list[str], depth_scale: float, with_lpips: bool,
              lpips_weights: str | Path | None) -> None:
     from bench.eval import image
@@ -249,6 +271,7 @@ def evaluate_run(run_dir: str | Path, write: bool = True, with_lpips: bool | Non
         lambda: _mesh(run_dir, cfg, metrics, res, notes, mesh_samples),
         lambda: _cost(run_dir, res, notes),
     )
+    _check_protocols(run_dir, ev_cfg)
     for step in steps:
         try:
             step()
