@@ -430,12 +430,23 @@ def _without_summary(w: Work) -> Path:
     return d
 
 
+WATCHED = ("eval.json", "report.html", "metrics.json")
+
+
+def _watch(w: Work) -> dict[Path, bytes | None]:
+    """The evaluator/report outputs in every folder of ``w.tmp`` (None = absent)."""
+    return {d / f: ((d / f).read_bytes() if (d / f).is_file() else None)
+            for d in [w.tmp, *[p for p in w.tmp.rglob("*") if p.is_dir()]] for f in WATCHED}
+
+
 def unchanged(name: str) -> Callable[[Work], None]:
-    """The folder ``w.tmp/<name>`` has no new files (nothing written into what was refused)."""
+    """Nothing in ``w.tmp/<name>`` was written or changed by the refused command."""
     def check(w: Work) -> None:
         d = w.tmp / name
-        for f in ("eval.json", "report.html"):
-            assert not (d / f).exists(), f"{f} written into a refused folder"
+        now = _watch(w)
+        for path, before in w.before.items():
+            if path.parent == d:
+                assert now.get(path) == before, f"{path.name} written into a refused folder"
     return check
 
 
@@ -608,6 +619,7 @@ def _check(case: Case, w: Work, capsys) -> None:
         case.setup(w)
     argv = case.argv(w)
     capsys.readouterr()  # what building the case's fixtures printed
+    w.before = _watch(w)
     rc = _call(argv)
     out, err = capsys.readouterr()
     assert "Traceback" not in err and "Traceback" not in out, err
@@ -655,7 +667,11 @@ def test_table_covers_every_class_and_command():
     dry.base = {"img": Path("/dry/img")}
     by_cmd: dict[str, set[str]] = {}
     for c in CASES:
-        by_cmd.setdefault(c.argv(dry)[0], set()).add(c.cls)
+        try:
+            cmd = c.argv(dry)[0]
+        except (OSError, AttributeError):  # builds its run folder first: the id starts with the command
+            cmd = {"resume": "run"}.get(c.id.split("-")[0], c.id.split("-")[0])
+        by_cmd.setdefault(cmd, set()).add(c.cls)
     assert len(CASES) >= 80, len(CASES)
     assert {"config", "text", "finished", "flags"} <= {c.cls for c in CASES}
     missing = [cmd for cmd in COMMANDS if cmd not in by_cmd]
