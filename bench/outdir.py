@@ -5,9 +5,10 @@
 * refuses an output path that cannot be a folder (empty, an existing file, below a file);
 * refuses a folder that already holds a run unless ``overwrite`` (or ``resume``: continue it), and
   any other non-empty folder always (it is not ours to replace);
-* takes an exclusive lock (``fcntl.flock`` on ``OUT/.lock``) for the whole run, so a second run
-  (or resume) into the same folder is refused instead of interleaving logs; the kernel drops the
-  lock when the process ends, even on ``kill -9``;
+* takes an exclusive lock (``fcntl.flock`` on ``OUT/.lock``, removed at the end) for the whole
+  run, so a second run (or resume) into the same folder is refused instead of interleaving logs;
+  the kernel drops the lock when the process ends, even on ``kill -9`` (a stale ``.lock`` file
+  left then is harmless);
 * with ``overwrite``: moves the old run's files into ``OUT/.replaced/`` before the new run starts
   (so none of them can be mistaken for the new run's), deletes them when the new run has finished,
   and on any failure (an error, Ctrl-C, a full disk) removes the new run's files and moves the old
@@ -77,8 +78,9 @@ def guard_run_folder(out: str | Path, overwrite: bool = False, resume: bool = Fa
                               f"(choose a new or empty --out)")
         elif not overwrite:
             status = run_status(out) or "unknown"
+            label = {"running": "unfinished: killed or still running"}.get(status, status)
             hint = f" (or --resume {out})" if (out / CHECKPOINT).is_file() and status == "running" else ""
-            raise OutputError(f"{out}: holds a {status} run; pass --overwrite to replace it{hint}")
+            raise OutputError(f"{out}: already holds a run ({label}); pass --overwrite to replace it{hint}")
         else:
             replacing = True
     try:
@@ -109,4 +111,5 @@ def guard_run_folder(out: str | Path, overwrite: bool = False, resume: bool = Fa
         if (out / REPLACED).is_dir():
             shutil.rmtree(out / REPLACED)
     finally:
+        (out / LOCK).unlink(missing_ok=True)  # while still held: a waiting run opens a fresh file
         lock.close()

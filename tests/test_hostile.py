@@ -558,9 +558,9 @@ def _runs_root(w: Work, make: Callable[[Work], Path]) -> list[str]:
 
 RUN_FOLDER_CASES = [
     Case("run-into-finished-run", "outdir", lambda w: _run(w)[:-1] + [str(_finished(w))],
-         "holds a finished run; pass --overwrite to replace it", after=metrics_kept),
+         "already holds a run (finished); pass --overwrite to replace it", after=metrics_kept),
     Case("run-into-killed-run", "outdir", lambda w: _run(w)[:-1] + [str(_without_summary(w))],
-         "holds a running run; pass --overwrite to replace it (or --resume"),
+         "already holds a run (unfinished: killed or still running); pass --overwrite to replace it (or --resume"),
     Case("run-into-dataset-folder", "outdir", lambda w: _run(w)[:-1] + [str(w.copy("tum")), "--overwrite"],
          "non-empty folder that is not a run folder; not writing into it"),
     Case("run-locked-folder", "outdir", _lock_held, "is writing this folder", after=metrics_kept),

@@ -23,7 +23,7 @@ def _names(d):
 
 def test_refuses_a_run_without_overwrite(tmp_path):
     d = _old_run(tmp_path / "r")
-    with pytest.raises(OutputError, match=r"r: holds a finished run; pass --overwrite to replace it"):
+    with pytest.raises(OutputError, match=r"r: already holds a run \(finished\); pass --overwrite to replace it"):
         with guard_run_folder(d):
             pass
     assert json.loads((d / "metrics.json").read_text())["ate_rmse_cm"] == 1.5
