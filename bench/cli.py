@@ -32,8 +32,23 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print(f"bench {args.command}: interrupted", file=sys.stderr)
+        _exit_now_if_threads_busy(130)
         return 130
     return int(rc or 0)
+
+
+def _exit_now_if_threads_busy(code: int) -> None:
+    """After Ctrl-C, a worker thread may still be inside native torch code (the mapper finishing a
+    keyframe): letting the interpreter finalise around it aborts the process with "terminate
+    called without an active exception" (exit 134). Everything the run wrote is already on disk
+    (atomic files, flushed logs), so leave at once with ``code`` instead."""
+    import os
+    import threading
+
+    if any(t.is_alive() and t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
 
 
 if __name__ == "__main__":
