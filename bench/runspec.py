@@ -7,13 +7,14 @@ libraries build configs without a command-line round trip (argv -> argparse).
 from __future__ import annotations
 
 import re
+import typing
 from pathlib import Path
 from typing import Any, Mapping
 
 from bench.ablations import parse_ablations
 from bench.errors import BenchError
 from bench.scenes import CONFIGS, resolve_scene
-from ngel.config import RunConfig, load_config, parse_override
+from ngel.config import DatasetConfig, MapperConfig, ReplayConfig, RunConfig, TrackerConfig, load_config, parse_override
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -23,8 +24,15 @@ FLAG_KEYS = {
     "start": "dataset.start", "frames": "dataset.frames", "stride": "dataset.stride", "mode": "replay.mode",
     "speed": "replay.speed", "seed": "seed", "vocab": "tracker.orb.vocab", "on_bad_frame": "dataset.on_bad_frame",
 }
-CHOICES = {"tracker": ("gt", "drift", "orb"), "mapper": ("none", "octree", "ngel"),
-           "mode": ("lockstep", "realtime"), "on_bad_frame": ("skip", "error")}
+
+
+def _choices(cls: type, name: str) -> tuple[str, ...]:
+    """The closed set of a ``Literal`` config field (the config is the one place that lists it)."""
+    return typing.get_args(typing.get_type_hints(cls)[name])
+
+
+CHOICES = {"tracker": _choices(TrackerConfig, "kind"), "mapper": _choices(MapperConfig, "kind"),
+           "mode": _choices(ReplayConfig, "mode"), "on_bad_frame": _choices(DatasetConfig, "on_bad_frame")}
 _TYPES = {"start": int, "frames": int, "stride": int, "seed": int, "speed": float}
 CONFIG_OPTIONS = ("scene", "config", *FLAG_KEYS, "ablate", "set")
 # options that steer the runner, not the config (accepted and ignored here)

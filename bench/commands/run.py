@@ -8,7 +8,7 @@ from pathlib import Path
 from bench.commands._args import nonneg_int, out_path, positive_float, positive_int
 from bench.io import check_out_path
 from bench.runner import run
-from bench.runspec import CONFIG_OPTIONS, default_out, run_config
+from bench.runspec import CHOICES, CONFIG_OPTIONS, default_out, run_config
 
 
 def add_run_args(p: argparse.ArgumentParser) -> None:
@@ -16,18 +16,18 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, help="explicit YAML config instead of --scene")
     p.add_argument("--dataset", help="dataset kind: replica|scannet|tum|apartment|7scenes|synthetic")
     p.add_argument("--path", help="dataset folder")
-    p.add_argument("--tracker", choices=["gt", "drift", "orb"])
-    p.add_argument("--mapper", choices=["none", "octree", "ngel"])
+    p.add_argument("--tracker", choices=CHOICES["tracker"])
+    p.add_argument("--mapper", choices=CHOICES["mapper"])
     p.add_argument("--ablate", action="append", help="comma-separated ablations: no-ft,no-adjust,no-lms,single-map,no-uncertainty")
     p.add_argument("--start", type=nonneg_int)
     p.add_argument("--frames", type=nonneg_int, help="0 = all")
     p.add_argument("--stride", type=positive_int)
-    p.add_argument("--mode", choices=["lockstep", "realtime"])
+    p.add_argument("--mode", choices=CHOICES["mode"])
     p.add_argument("--speed", type=positive_float)
     p.add_argument("--no-resample", action="store_true", help="release every frame at 1/rate instead of resampling to the 10 Hz grid")
     p.add_argument("--seed", type=int)
     p.add_argument("--vocab", help="ORB vocabulary (ORBvoc.txt format)")
-    p.add_argument("--on-bad-frame", choices=["skip", "error"])
+    p.add_argument("--on-bad-frame", choices=CHOICES["on_bad_frame"])
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any config field, e.g. mapper.train.iters_per_keyframe=20")
     p.add_argument("--out", type=out_path, help="run folder (default results/runs/<name>)")
     p.add_argument("--quiet", action="store_true")

@@ -6,18 +6,19 @@ from pathlib import Path
 
 from bench.commands._args import nonneg_int, out_path, positive_int
 from bench.runner import REPO
+from bench.runspec import CHOICES
 
 
 def add_sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenes", nargs="+", required=True, metavar="SCENE", help="scene names, e.g. room0 synthetic/tiny")
     p.add_argument("--ablate", nargs="+", default=["none"], metavar="SET",
                    help="ablation sets; each may be comma-combined (no-ft,no-lms); 'none' = no ablation")
-    p.add_argument("--tracker", choices=["gt", "drift", "orb"])
-    p.add_argument("--mapper", choices=["none", "octree", "ngel"])
+    p.add_argument("--tracker", choices=CHOICES["tracker"])
+    p.add_argument("--mapper", choices=CHOICES["mapper"])
     p.add_argument("--start", type=nonneg_int)
     p.add_argument("--frames", type=nonneg_int)
     p.add_argument("--stride", type=positive_int)
-    p.add_argument("--mode", choices=["lockstep", "realtime"])
+    p.add_argument("--mode", choices=CHOICES["mode"])
     p.add_argument("--seed", type=int)
     p.add_argument("--vocab", help="ORB vocabulary (ORBvoc.txt format)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override for every cell")
