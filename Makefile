@@ -33,7 +33,7 @@ assets: $(VENV)/.installed
 	$(BIN)/python -m bench.assets --cache $(CACHE)
 
 bench: setup
-	$(BENCH) run --scene synthetic/default --tracker gt --mapper octree --out results/bench/synthetic_default
+	$(BENCH) run --overwrite --scene synthetic/default --tracker gt --mapper octree --out results/bench/synthetic_default
 	$(BENCH) figure mesh results/bench/synthetic_default
 
 test: setup
@@ -49,19 +49,19 @@ SCANNET_SCENES := scene0000_00 scene0059_00 scene0106_00 scene0169_00 scene0181_
 # Each table target runs what is present (a missing dataset is skipped with one line), then builds
 # the table from the saved run folders. Replica falls back to the synthetic scene when absent.
 table-replica: setup
-	@for s in $(REPLICA_SCENES); do $(BENCH) run --scene replica/$$s --tracker orb --mapper ngel --if-present --quiet >/dev/null || exit 1; done
+	@for s in $(REPLICA_SCENES); do $(BENCH) run --overwrite --scene replica/$$s --tracker orb --mapper ngel --if-present --quiet >/dev/null || exit 1; done
 	@if ls results/runs 2>/dev/null | grep -q '^replica_'; then $(BENCH) table replica; else \
 	  echo "Replica not found (datasets/README.md): running the table on the synthetic scene instead (paper protocol: 100 random frames)"; \
-	  $(BENCH) run --scene synthetic/default --tracker orb --mapper ngel --set eval.every=0 --quiet --out results/runs/synthetic_default-orb-ngel && \
+	  $(BENCH) run --overwrite --scene synthetic/default --tracker orb --mapper ngel --set eval.every=0 --quiet --out results/runs/synthetic_default-orb-ngel && \
 	  $(BENCH) table replica --synthetic; fi
 
 table-tum: setup
-	@for s in $(TUM_SCENES); do $(BENCH) run --scene tum/$$s --tracker orb --mapper none --no-resample --if-present --quiet \
+	@for s in $(TUM_SCENES); do $(BENCH) run --overwrite --scene tum/$$s --tracker orb --mapper none --no-resample --if-present --quiet \
 	  --out results/runs/tum_$$s-orb-none >/dev/null || exit 1; done
 	$(BENCH) table tum
 
 table-scannet: setup
-	@for s in $(SCANNET_SCENES); do $(BENCH) run --scene scannet/$$s --tracker orb --mapper none --if-present --quiet >/dev/null || exit 1; done
+	@for s in $(SCANNET_SCENES); do $(BENCH) run --overwrite --scene scannet/$$s --tracker orb --mapper none --if-present --quiet >/dev/null || exit 1; done
 	$(BENCH) table scannet
 
 table-runtime: setup

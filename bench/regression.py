@@ -204,6 +204,7 @@ def run_case(case: Case, out_root: str | Path = DEFAULT_OUT, quiet: bool = True)
     if reason:
         return CaseResult(case.name, "skip", reason=reason)
     out = Path(out_root) / case.name
+    (out / "error.txt").unlink(missing_ok=True)  # the last attempt's; the run folder guard sees our own files only
     try:
         cfg = run_config(run_options(case.run))
         res = runner.run(cfg, out, quiet=quiet, resample=not case.run.get("no_resample", False),

@@ -25,7 +25,7 @@ def fake_runner(monkeypatch):
     """Replace bench.runner.run: returns the metrics set in ``fake_runner.metrics``, records configs."""
     state = {"metrics": {}, "configs": []}
 
-    def run(cfg, out, quiet=False, resample=True):
+    def run(cfg, out, quiet=False, resample=True, overwrite=False):
         state["configs"].append(cfg)
         Path(out).mkdir(parents=True, exist_ok=True)
         return RunResult(Path(out), dict(state["metrics"]))
@@ -99,7 +99,7 @@ def test_skipped_shared_data_case(tmp_path, scene_cfg, fake_runner, monkeypatch)
 
 
 def test_run_error_is_reported_and_others_run(tmp_path, scene_cfg, monkeypatch):
-    def boom(cfg, out, quiet=False, resample=True):
+    def boom(cfg, out, quiet=False, resample=True, overwrite=False):
         raise BenchError("frames.txt: missing")
 
     monkeypatch.setattr(bench.runner, "run", boom)
