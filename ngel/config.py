@@ -70,6 +70,7 @@ NonNegFloat = Annotated[float, Range(0)]
 Fraction = Annotated[float, Range(0, 1)]
 DatasetKind = Literal["replica", "scannet", "tum", "apartment", "7scenes", "synthetic"]
 Ablation = Literal["no-ft", "no-adjust", "no-lms", "single-map", "no-uncertainty"]
+Precision = Literal["fp32", "bf16"]
 
 
 def check_device(name: str, key: str = "device") -> str:
@@ -225,7 +226,7 @@ class SubmapConfig:
     ft_iters_per_step: NonNegInt = 10  # at most this many fine-tuning iterations after each new keyframe
 
 
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS: tuple[str, ...] = typing.get_args(Precision)
 
 
 @dataclass
@@ -236,7 +237,7 @@ class MapperConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
     submaps: SubmapConfig = field(default_factory=SubmapConfig)
     ablations: list[Ablation] = field(default_factory=list)
-    precision: Literal["fp32", "bf16"] = "fp32"  # decoder matmuls under torch.autocast (features, Adam state stay fp32)
+    precision: Precision = "fp32"  # decoder matmuls under torch.autocast (features, Adam state stay fp32)
 
 
 @dataclass
