@@ -9,7 +9,7 @@ APT_PKGS := libusb-1.0-0 libgl1 libegl1 libopengl0 libsm6 libice6 libx11-6 libxe
 BENCH := $(BIN)/bench
 
 .PHONY: setup apt venv assets bench test test-fast table-replica table-tum table-scannet table-runtime \
-        table-ablation-ft tables perf clean
+        table-ablation-ft table-compare tables perf clean
 
 setup: apt $(VENV)/.installed assets
 
@@ -68,6 +68,20 @@ table-runtime: setup
 	$(BENCH) perf mapping --rays 1000
 	$(BENCH) perf mapping --rays 5000
 	$(BENCH) table runtime
+
+# Methods side by side on synthetic/default with GT poses: our one-sub-map octree mapper vs TSDF fusion
+# (Open3D voxel block grid, every frame) at 4, 2 and 1 cm. Reduced so that it fits a shared 2-core machine,
+# the same for every row: the first 100 frames (10 keyframes), 20 random evaluation views (eval.every=0).
+# Finished runs are not re-run; the table is built from the run folders.
+COMPARE_DIR := results/compare
+COMPARE_RUN := --scene synthetic/default --tracker gt --set dataset.frames=100 --set eval.n_random=20 \
+               --set eval.every=0 --quiet
+table-compare: setup
+	@test -f $(COMPARE_DIR)/synthetic_default-gt-octree/metrics.json || \
+	  $(BENCH) run $(COMPARE_RUN) --mapper octree --out $(COMPARE_DIR)/synthetic_default-gt-octree >/dev/null
+	@for v in 4 2 1; do d=$(COMPARE_DIR)/synthetic_default-gt-tsdf$${v}cm; test -f $$d/metrics.json || \
+	  $(BENCH) run $(COMPARE_RUN) --mapper tsdf --set mapper.tsdf.voxel_size=0.0$$v --out $$d >/dev/null || exit 1; done
+	$(BENCH) table compare --runs $(COMPARE_DIR)
 
 # Loop-closing ablation: Replica room0 (ORB-SLAM3) when present, else the synthetic loop scene with
 # the drift-injecting tracker (configs/synthetic/loop.yaml). Finished sweep cells are not re-run.

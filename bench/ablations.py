@@ -1,4 +1,5 @@
-"""Named ablations of the paper (Sec. V-D), applied as config patches / mapper switches.
+"""Named ablations of the paper (Sec. V-D): each name is a patch of typed ``mapper.variant`` fields,
+applied to the config before the mapper is built (the mapper never sees the names).
 
 - ``no-ft``: skip loop-closing stage 2 (fine-tuning of moved sub-maps);
 - ``no-adjust``: skip both stages, sub-maps keep their old poses;
@@ -8,9 +9,19 @@
 """
 from __future__ import annotations
 
-from bench.errors import BenchError
+import dataclasses
 
-ABLATIONS = ("no-ft", "no-adjust", "no-lms", "single-map", "no-uncertainty")
+from bench.errors import BenchError
+from ngel.config import RunConfig
+
+PATCHES: dict[str, dict[str, object]] = {
+    "no-ft": {"finetune": False},
+    "no-adjust": {"adjust": False},
+    "no-lms": {"selection": "every_n"},
+    "single-map": {"selection": "single"},
+    "no-uncertainty": {"fusion": "nearest_anchor"},
+}
+ABLATIONS = tuple(PATCHES)
 
 
 def parse_ablations(text: str | list[str] | None) -> list[str]:
@@ -24,3 +35,16 @@ def parse_ablations(text: str | list[str] | None) -> list[str]:
     if "no-lms" in items and "single-map" in items:
         raise BenchError("ablations 'no-lms' and 'single-map' contradict each other")
     return sorted(set(items), key=ABLATIONS.index)
+
+
+def apply_ablations(cfg: RunConfig) -> RunConfig:
+    """``cfg`` with ``mapper.variant`` patched by the ablations named in ``mapper.ablations``
+    (validated; idempotent, so a resumed run's saved config stays the same)."""
+    names = parse_ablations(list(cfg.mapper.ablations))
+    patch: dict[str, object] = {}
+    for a in names:
+        patch.update(PATCHES[a])
+    if not patch:
+        return cfg
+    variant = dataclasses.replace(cfg.mapper.variant, **patch)
+    return dataclasses.replace(cfg, mapper=dataclasses.replace(cfg.mapper, ablations=names, variant=variant))

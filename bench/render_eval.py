@@ -112,10 +112,10 @@ class LoopSnapshots:
     fine-tuning, into ``renders/loop/<frame>/<stage>/<kf>.{rgb,depth}.png`` plus the reference
     ``gt/`` images."""
 
-    def __init__(self, out: Path, seq, mapper) -> None:
-        self.out, self.seq, self.mapper = out / rf.RENDERS / rf.LOOP_RENDERS, seq, mapper
+    def __init__(self, out: Path, seq) -> None:
+        self.out, self.seq = out / rf.RENDERS / rf.LOOP_RENDERS, seq
 
-    def __call__(self, stage: str, update) -> None:
+    def __call__(self, stage: str, update, mapper) -> None:
         if not update.poses:
             return
         kf = min(update.poses)
@@ -124,6 +124,6 @@ class LoopSnapshots:
         if stage == "before":
             rf.write_image(d / "gt" / rf.render_name(kf, ".rgb.png"), f.rgb)
             rf.write_image(d / "gt" / rf.render_name(kf, ".depth.png"), rf.depth_png(f.depth))
-        r = self.mapper.render(update.poses[kf], f.intrinsics)
+        r = mapper.render(update.poses[kf], f.intrinsics)
         rf.write_image(d / stage / rf.render_name(kf, ".rgb.png"), rf.rgb8(r.rgb))
         rf.write_image(d / stage / rf.render_name(kf, ".depth.png"), rf.depth_png(r.depth))

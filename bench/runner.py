@@ -24,6 +24,7 @@ from bench.render_eval import select_eval_frames  # noqa: F401 - re-exported (wa
 from bench.replay import FrameOutcome, FrameTiming, Replay
 from ngel.config import RunConfig, dump_yaml
 from ngel.geometry import se3
+from ngel.mapping.base import MapperInput
 from ngel.types import Frame
 
 REPO = Path(__file__).resolve().parent.parent
@@ -60,39 +61,19 @@ def resolve_path(p: str) -> Path:
 
 
 def build_tracker(cfg: RunConfig, intrinsics, run_dir: Path, fps: float = 10.0):
-    t = cfg.tracker
-    if t.kind == "gt":
-        from ngel.tracking.gt import GTTracker
+    """The tracker ``cfg.tracker.kind`` names, built through the registry (``ngel.registry``)."""
+    from bench.vocab_asset import resolve_vocab
+    from ngel.registry import TRACKERS, TrackerContext
 
-        return GTTracker(t.keyframe_every)
-    if t.kind == "drift":
-        from ngel.tracking.drift import DriftTracker
-
-        d = t.drift
-        return DriftTracker(t.keyframe_every, d.trans_per_m, d.rot_deg_per_m, d.correct_at, d.seed)
-    if t.kind == "orb":
-        from bench.vocab_asset import resolve_vocab
-        from ngel.tracking.orbslam3 import make_tracker
-
-        vocab = resolve_vocab(t.orb.vocab)
-        return make_tracker(vocab, intrinsics, t.orb, log_path=run_dir / rf.ORB_LOG,
-                            depth_scale=1.0, work_dir=run_dir, fps=fps)
-    raise BenchError(f"unknown tracker '{t.kind}' (gt, drift, orb)")
+    return TRACKERS.build(cfg.tracker, TrackerContext(intrinsics, run_dir, fps, cfg.seed, resolve_vocab))
 
 
-def build_mapper(cfg: RunConfig):
-    m = cfg.mapper
-    if m.kind == "none":
-        return None
-    if m.kind == "octree":
-        from ngel.mapping.octree_mapper import OctreeMapper
+def build_mapper(cfg: RunConfig, loop_hook=None):
+    """The mapper ``cfg.mapper.kind`` names (None for ``none``), built through the registry with its
+    dependencies (memory cap, loop-closure snapshot hook)."""
+    from ngel.registry import MAPPERS, MapperContext
 
-        return OctreeMapper(m, device=cfg.device, seed=cfg.seed)
-    if m.kind == "ngel":
-        from ngel.mapping.manager import SubmapManager
-
-        return SubmapManager(m, device=cfg.device, seed=cfg.seed)
-    raise BenchError(f"unknown mapper '{m.kind}' (none, octree, ngel)")
+    return MAPPERS.build(cfg.mapper, MapperContext(cfg.device, cfg.seed, memory_cap_bytes(cfg), loop_hook))
 
 
 def _settled_iter(losses: list[float]) -> int:
@@ -129,9 +110,12 @@ class _RunState:
         self.n_lost = 0
         self.n_skipped = 0
         self.n_mapped = 0
+        self.mapping_s = 0.0  # seconds spent inside mapper calls (keyframes, frames, pose updates, finish)
+        self.n_frames_mapped = 0  # frames handed to a per-frame mapper (MapperInput.FRAMES)
         self.loop_events: list[dict] = []
 
-    _FIELDS = ("frames", "sched", "tracked_at", "kf_ids", "n_lost", "n_skipped", "n_mapped", "loop_events")
+    _FIELDS = ("frames", "sched", "tracked_at", "kf_ids", "n_lost", "n_skipped", "n_mapped", "mapping_s", "n_frames_mapped",
+               "loop_events")
 
     def snapshot(self) -> dict:
         return {k: getattr(self, k) for k in self._FIELDS}
@@ -270,7 +254,9 @@ def _build_components(cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState,
     where ``k0`` is the number of plan entries already done."""
     seq, plan = rp.seq, rp.plan
     if ckpt is None:
-        return build_tracker(cfg, seq.intrinsics, out, rp.fps), build_mapper(cfg), 0, 0.0
+        from bench.render_eval import LoopSnapshots
+
+        return build_tracker(cfg, seq.intrinsics, out, rp.fps), build_mapper(cfg, LoopSnapshots(out, seq)), 0, 0.0
     import pickle
 
     import torch
@@ -293,16 +279,6 @@ def _build_components(cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState,
             except BadFrameError:
                 pass
     return tracker, mapper, k0, t_sim0
-
-
-def _wire_mapper(cfg: RunConfig, mapper, out: Path, seq) -> None:
-    """Stage 4b: the harness's hooks on the mapper (memory cap, loop-closure snapshots)."""
-    if mapper is not None and hasattr(mapper, "memory_cap_bytes"):
-        mapper.memory_cap_bytes = memory_cap_bytes(cfg)
-    if mapper is not None and hasattr(mapper, "loop_hook"):
-        from bench.render_eval import LoopSnapshots
-
-        mapper.loop_hook = LoopSnapshots(out, seq, mapper)
 
 
 def _blackout(cfg: RunConfig, log: logging.Logger) -> tuple[int, int]:
@@ -336,7 +312,10 @@ class _Replayer:
 
     def on_map_event(self, ev) -> None:
         st = self.st
-        if ev.kind == "keyframe":
+        st.mapping_s += ev.end - ev.start
+        if ev.kind == "frame":
+            st.n_frames_mapped += 1
+        elif ev.kind == "keyframe":
             s = ev.stats
             losses = s.get("losses", [])
             iter_ms = s.get("iter_ms", [])
@@ -397,7 +376,9 @@ class _Replayer:
         """Replay plan entries ``k0..``, drain the mapper, close the tracker -> its final trajectory."""
         try:
             self.rp.replay.run(self.consume, self.on_timing, plan=self.rp.plan[k0:], load=self.load, t_sim0=t_sim0)
+            t_finish = time.perf_counter()
             self.slam.finish()
+            self.st.mapping_s += time.perf_counter() - t_finish
         finally:
             self.bar.close()
             self.st.close()
@@ -444,6 +425,8 @@ def _run_stats(cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState, mapper
         if mstats.get("loop_events"):
             metrics["loop_closing"] = mstats["loop_events"]
         metrics["map_mb"] = mapper.memory_bytes() / 1e6
+        metrics["mapping_s"] = st.mapping_s
+        metrics["n_frames_mapped"] = st.n_frames_mapped if mapper.inputs is MapperInput.FRAMES else st.n_mapped
         render_and_save(cfg, rp.seq, mapper, out, [p for p, _ in plan], final, log, quiet)
     return metrics
 
@@ -471,6 +454,11 @@ def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _
     """One run of ``cfg`` into the run folder ``out`` (stages above, in order). On an error the summary
     record is written with status ``failed`` (no metrics) and the exception propagates; an interrupt
     (Ctrl-C, a signal) leaves the folder unfinished, to resume from its checkpoint."""
+    from bench.ablations import apply_ablations
+    from ngel import registry
+
+    cfg = apply_ablations(cfg)  # named ablations -> typed mapper.variant fields, before anything is built
+    registry.check(cfg)  # unknown component / invalid options: fail before the run folder is touched
     out = Path(out)
     log = _prepare_folder(cfg, out, _ckpt, quiet)
     try:
@@ -491,7 +479,6 @@ def _run_stages(cfg: RunConfig, out: Path, log: logging.Logger, quiet: bool, res
     rp = _plan_replay(cfg, resample, log)
     st = _RunState(out)
     tracker, mapper, k0, t_sim0 = _build_components(cfg, rp, out, st, ckpt, log)
-    _wire_mapper(cfg, mapper, out, rp.seq)
     final = _Replayer(cfg, rp, out, st, tracker, mapper, log, resample, k0, quiet).run(k0, t_sim0)
     _write_trajectories(out, final, st)
     metrics = _run_stats(cfg, rp, out, st, mapper, final, k0, ckpt is not None, log, quiet)

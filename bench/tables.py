@@ -23,7 +23,7 @@ from bench import runfolder as rf
 from bench.errors import BenchError
 
 REPO = Path(__file__).resolve().parent.parent
-TABLES = ("replica", "tum", "scannet", "runtime", "ablation-ft")
+TABLES = ("replica", "tum", "scannet", "runtime", "ablation-ft", "compare")
 DATASET_OF = {"replica": "replica", "tum": "tum", "scannet": "scannet", "runtime": None, "ablation-ft": None}
 
 SRC_NGEL = "NGEL-SLAM paper (Mao et al. 2023)"
@@ -433,6 +433,94 @@ def build_table(name: str, runs_root: Path, synthetic: bool = False) -> tuple[Ta
     t.notes.insert(0, machine_note(t.rows))
     t.notes.extend(QUOTED_NOTES.get(name, []))
     return t, runs
+
+
+# ----------------------------------------------------------------------------- method comparison
+COMPARE_COLS = [Column("ate_rmse_cm", "ATE [cm]"), *RENDER_COLS, Column("mesh_acc_cm", "Acc. [cm]"),
+                Column("mesh_comp_cm", "Comp. [cm]"), Column("mesh_comp_ratio", "Comp. ratio [%]"),
+                Column("map_mb", "Map [MB]"), Column("mapping_s", "Mapping [s]", "{:.1f}"),
+                Column("n_processed", "Frames processed", "{:.0f}"), Column("n_frames_mapped", "Frames mapped", "{:.0f}")]
+EVAL_KEYS = ("n_random", "every", "seed", "mesh_samples", "lpips")
+
+
+def _read_config(run_dir: Path) -> dict:
+    import yaml
+
+    try:
+        d = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return {}
+    return d if isinstance(d, dict) else {}
+
+
+def method_label(cfg: dict) -> tuple[str, tuple]:
+    """A run's method in words, from its config.yaml, and a sort key (ours first, then baselines by
+    decreasing voxel size)."""
+    tr = str((cfg.get("tracker") or {}).get("kind", "?"))
+    mp = cfg.get("mapper") or {}
+    kind = str(mp.get("kind", "?"))
+    abl = mp.get("ablations") or []
+    suffix = f" [{'+'.join(abl)}]" if abl else ""
+    if kind in ("octree", "ngel"):
+        vs = float((mp.get("octree") or {}).get("voxel_size", 0.0))
+        name = {"octree": "ours: one octree sub-map", "ngel": "ours: NGEL-SLAM sub-maps"}[kind]
+        return f"{name} ({vs * 100:g} cm){suffix}, tracker {tr}", (0, kind, -vs, tr)
+    if kind == "tsdf":
+        t = mp.get("tsdf") or {}
+        vs = float(t.get("voxel_size", 0.0))
+        how = "every frame" if t.get("integrate") == "every_frame" else str(t.get("integrate", "?"))
+        return f"TSDF fusion {vs * 100:g} cm ({how}), tracker {tr}", (1, kind, -vs, tr)
+    return f"{kind}{suffix}, tracker {tr}", (2, kind, 0.0, tr)
+
+
+def build_compare(paths: list[Path]) -> list[Table]:
+    """One table per scene putting methods side by side. ``paths``: run folders, or folders holding
+    run folders. Rows come only from saved run folders; the evaluation settings of the rows are
+    compared and any difference is stated in the notes."""
+    runs: list[RunInfo] = []
+    for p in paths:
+        p = Path(p)
+        if not p.is_dir():
+            raise BenchError(f"{p}: not a folder (give run folders or folders holding them)")
+        one = load_run(p) if (p / "config.yaml").is_file() else None
+        found = [one] if one is not None else discover_runs(p)
+        if not found:
+            raise BenchError(f"{p}: no finished run folder (config.yaml + metrics.json) found")
+        runs += found
+    seen: set[Path] = set()
+    by_scene: dict[str, list[RunInfo]] = {}
+    for r in runs:
+        if r.path.resolve() not in seen:
+            seen.add(r.path.resolve())
+            by_scene.setdefault(r.scene, []).append(r)
+    tables = []
+    for scene, rs in sorted(by_scene.items()):
+        rows, evals, heads = [], {}, {}
+        for r in rs:
+            cfg = _read_config(r.path)
+            label, key = method_label(cfg)
+            d = "CPU" if r.device.lower().startswith("cpu") else r.device
+            rows.append((key, {"label": f"{label} (measured, {d})", "kind": "measured", "source": str(r.path),
+                               **{c.key: r.values.get(c.key) for c in COMPARE_COLS}}))
+            e = cfg.get("eval") or {}
+            evals[str(r.path)] = tuple((k, e.get(k)) for k in EVAL_KEYS)
+            heads[str(r.path)] = r.values.get("render_headline")
+        rows.sort(key=lambda kr: (kr[0], kr[1]["label"]))
+        notes = ["Depth L1 / PSNR / SSIM / LPIPS: the run's headline protocol ("
+                 + ", ".join(sorted({str(h) for h in heads.values()})) + "); mesh accuracy/completion against the "
+                 "scene's reference mesh; Map [MB]: the final map as the mapper accounts it; Mapping [s]: wall time "
+                 "inside mapper calls (integration/training, pose updates, finish), rendering and evaluation excluded."]
+        if len(set(evals.values())) > 1:
+            notes.append("WARNING: rows were evaluated with different settings: "
+                         + "; ".join(f"{Path(k).name}: {dict(v)}" for k, v in evals.items()))
+        else:
+            notes.append(f"All rows evaluated with the same settings: eval {dict(next(iter(evals.values())))}.")
+        if len(set(heads.values())) > 1:
+            notes.append("WARNING: rows use different headline render protocols; compare the render.* keys instead.")
+        safe = re.sub(r"[^A-Za-z0-9_.+-]", "_", scene)
+        tables.append(Table(f"compare-{safe}", f"Methods compared on {scene}", COMPARE_COLS,
+                            [r for _, r in rows], notes))
+    return tables
 
 
 def write_table(t: Table, out_dir: Path) -> list[Path]:

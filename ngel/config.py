@@ -99,10 +99,15 @@ class OrbConfig:
 
 @dataclass
 class TrackerConfig:
-    kind: str = "gt"  # gt | drift | orb
+    """``kind``: a registered name (``ngel.registry.TRACKERS``: gt | drift | orb | an installed
+    ``ngel.trackers`` entry point) or ``package.module:Class``. ``options``: a third-party tracker's
+    settings, validated against its ``Config`` dataclass when the tracker is built (docs/plugins.md)."""
+
+    kind: str = "gt"
     keyframe_every: int = 10  # gt/drift: every k-th processed frame is a keyframe
     drift: DriftConfig = field(default_factory=DriftConfig)
     orb: OrbConfig = field(default_factory=OrbConfig)
+    options: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -153,14 +158,50 @@ PRECISIONS = ("fp32", "bf16")
 
 
 @dataclass
+class VariantConfig:
+    """Sub-map manager behaviour switches; the harness's named ablations (``--ablate``) set these
+    before the mapper is built. ``selection``: covis (local map selection by co-visibility) |
+    every_n (no-lms: new sub-map every ``submaps.new_every`` keyframes) | single (one map per tracker
+    map, retrained on loop closure); ``fusion``: uncertainty (lowest sigma^2 per pixel) |
+    nearest_anchor."""
+
+    selection: str = "covis"
+    adjust: bool = True  # loop-closing stage 1: sub-maps take their anchor's corrected pose
+    finetune: bool = True  # loop-closing stage 2: fine-tune moved sub-maps
+    fusion: str = "uncertainty"
+
+
+@dataclass
+class TsdfConfig:
+    """TSDF fusion on Open3D's voxel block grid (``--mapper tsdf``). ``integrate``: every_frame
+    (each tracked frame at its tracked pose) | keyframes. Depth beyond ``depth_max`` [m] is ignored;
+    the truncation distance is ``trunc_voxels`` voxels."""
+
+    voxel_size: float = 0.02  # [m]
+    integrate: str = "every_frame"
+    block_resolution: int = 8  # voxels per block edge
+    trunc_voxels: float = 8.0
+    depth_max: float = 6.0  # [m]
+    weight_threshold: float = 1.0  # ray casting / meshing ignore voxels observed fewer times
+    initial_blocks: int = 10000  # hash map capacity at start (grows as needed)
+
+
+@dataclass
 class MapperConfig:
-    kind: str = "none"  # none | octree | ngel
+    """``kind``: a registered name (``ngel.registry.MAPPERS``: none | octree | ngel | tsdf | an
+    installed ``ngel.mappers`` entry point) or ``package.module:Class``; ``options``: a third-party
+    mapper's settings, validated against its ``Config`` dataclass when it is built."""
+
+    kind: str = "none"
     octree: OctreeConfig = field(default_factory=OctreeConfig)
     decoder: DecoderConfig = field(default_factory=DecoderConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     submaps: SubmapConfig = field(default_factory=SubmapConfig)
-    ablations: list[str] = field(default_factory=list)
+    variant: VariantConfig = field(default_factory=VariantConfig)
+    tsdf: TsdfConfig = field(default_factory=TsdfConfig)
+    ablations: list[str] = field(default_factory=list)  # names applied (record; see bench/ablations.py)
     precision: str = "fp32"  # fp32 | bf16: decoder matmuls under torch.autocast (features, Adam state stay fp32)
+    options: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -200,6 +241,10 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         if not isinstance(value, dict):
             raise ConfigError(f"config key '{key}' must be a mapping, got {type(value).__name__}")
         return _build(tp, value, key + ".")
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"config key '{key}' must be a mapping, got {value!r}")
+        return dict(value)
     if origin is list:
         (inner,) = typing.get_args(tp) or (Any,)
         if isinstance(value, str):
@@ -300,6 +345,12 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     for k, v in (overrides or {}).items():
         _set_dotted(tree, k, v)
     return _build(RunConfig, tree)
+
+
+def build_section(cls: type, data: Any, key: str) -> Any:
+    """Validate ``data`` (a mapping) against dataclass ``cls`` as every config section is (unknown keys
+    named with the closest valid one, values coerced to the field types); ``key`` is its dotted path."""
+    return _coerce(data if data is not None else {}, cls, key)
 
 
 def config_from_dict(tree: dict[str, Any]) -> RunConfig:

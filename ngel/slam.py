@@ -4,7 +4,8 @@
 updates) to mapping. Mapping runs either inline (``threaded=False``: lock-step, deterministic) or
 in its own thread consuming a queue (``threaded=True``: tracking never waits for mapping, as in
 the paper's parallel design). Pose updates travel forward as data; the mapper never calls back
-into the tracker.
+into the tracker. A mapper whose ``inputs`` is ``MapperInput.FRAMES`` also receives every tracked
+frame at its tracked pose (``add_frame``), before that step's pose update and keyframes.
 """
 from __future__ import annotations
 
@@ -14,16 +15,26 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from ngel.mapping.base import Mapper
+import numpy as np
+
+from ngel.mapping.base import Mapper, MapperInput
 from ngel.tracking.base import Tracker
 from ngel.types import Frame, Keyframe, PoseUpdate, TrackResult
+
+
+@dataclass(frozen=True, eq=False)
+class TrackedFrame:
+    """A tracked frame for a per-frame mapper: ``pose`` camera-to-world 4x4 as tracked."""
+
+    frame: Frame
+    pose: np.ndarray
 
 
 @dataclass(frozen=True)
 class MapEvent:
     """What the mapper did with one message. Times are from the ``now`` callable given to Slam."""
 
-    kind: str  # "keyframe" | "pose_update"
+    kind: str  # "keyframe" | "frame" | "pose_update"
     kf_id: int
     start: float
     end: float
@@ -46,19 +57,23 @@ class Slam:
         self.now = now
         self.on_map_event = on_map_event
         self.error: BaseException | None = None
-        self._q: queue.Queue[Keyframe | PoseUpdate | None] = queue.Queue()
+        self._q: queue.Queue[Keyframe | TrackedFrame | PoseUpdate | None] = queue.Queue()
+        self._per_frame = mapper is not None and mapper.inputs is MapperInput.FRAMES
         self._thread: threading.Thread | None = None
         if self.threaded:
             self._thread = threading.Thread(target=self._worker, name="ngel-mapping", daemon=True)
             self._thread.start()
 
     # ------------------------------------------------------------------ mapping side
-    def _handle(self, msg: Keyframe | PoseUpdate) -> None:
+    def _handle(self, msg: Keyframe | TrackedFrame | PoseUpdate) -> None:
         assert self.mapper is not None
         t0 = self.now()
         if isinstance(msg, Keyframe):
             stats = self.mapper.add_keyframe(msg)
             ev = MapEvent("keyframe", msg.kf_id, t0, self.now(), stats or {})
+        elif isinstance(msg, TrackedFrame):
+            stats = self.mapper.add_frame(msg.frame, msg.pose)
+            ev = MapEvent("frame", msg.frame.index, t0, self.now(), stats or {})
         else:
             stats = self.mapper.update_poses(msg)
             ev = MapEvent("pose_update", msg.frame_index, t0, self.now(), stats or {})
@@ -76,7 +91,7 @@ class Slam:
                 self.error = e
                 return
 
-    def _submit(self, msg: Keyframe | PoseUpdate) -> None:
+    def _submit(self, msg: Keyframe | TrackedFrame | PoseUpdate) -> None:
         if self.threaded:
             self._q.put(msg)
         else:
@@ -89,6 +104,9 @@ class Slam:
         res = self.tracker.track(frame)
         n = 0
         if self.mapper is not None:
+            if self._per_frame and res.ok:
+                self._submit(TrackedFrame(frame, res.pose))
+                n += 1
             # pose updates first: they may move sub-maps that new keyframes are then added to
             if res.pose_update is not None:
                 self._submit(res.pose_update)

@@ -5,6 +5,7 @@ import torch
 
 from ngel.config import MapperConfig
 from ngel.geometry import se3
+from ngel.mapping.base import MapperContext
 from ngel.mapping.manager import SubmapManager
 from ngel.types import Frame, Intrinsics, Keyframe, PoseUpdate, PoseUpdateKind
 
@@ -18,14 +19,15 @@ def _frame(i, pose):
     return Frame(i, i * 0.1, rgb, depth, K, pose)
 
 
-def _cfg(**abl):
+def _cfg(**variant):
     cfg = MapperConfig(kind="ngel")
     cfg.octree.voxel_size = 0.1
     cfg.octree.bound = 12.8
     cfg.train.iters_per_keyframe = 2
     cfg.train.rays_per_iter = 64
     cfg.submaps.covis_threshold = 0.3
-    cfg.ablations = list(abl.get("ablations", []))
+    for k, v in variant.items():  # typed behaviour switches (the harness's ablations set these)
+        setattr(cfg.variant, k, v)
     return cfg
 
 
@@ -47,7 +49,7 @@ def test_lms_reuses_submap_on_revisit():
 
 
 def test_no_lms_starts_new_submap_every_n():
-    cfg = _cfg(ablations=["no-lms"])
+    cfg = _cfg(selection="every_n")
     cfg.submaps.new_every = 2
     m = SubmapManager(cfg)
     sids = [m.add_keyframe(Keyframe(i, _frame(i, _pose(0.01 * i)), _pose(0.01 * i)))["submap"] for i in range(5)]
@@ -55,14 +57,13 @@ def test_no_lms_starts_new_submap_every_n():
 
 
 def test_loop_stage1_moves_submap_with_anchor_and_schedules_finetune():
-    m = SubmapManager(_cfg())
+    stages = []
+    m = SubmapManager(_cfg(), MapperContext(loop_hook=lambda stage, upd, mapper: stages.append(stage)))
     p0, p1 = _pose(0.0), _pose(0.05)
     m.add_keyframe(Keyframe(0, _frame(0, p0), p0))
     m.add_keyframe(Keyframe(1, _frame(1, p1), p1))
     before = m.submaps[0].pose
     shift = se3.make(se3.exp_so3(np.array([0, 0.1, 0])), np.array([0.3, 0.0, 0.1]))
-    stages = []
-    m.loop_hook = lambda stage, upd: stages.append(stage)
     # anchor moves rigidly; keyframe 1 additionally moves by 5 cm relative to the anchor
     upd = PoseUpdate(PoseUpdateKind.LOOP, 10, {0: shift @ p0, 1: shift @ p1 @ se3.make(np.eye(3), np.array([0.05, 0, 0]))})
     rec = m.update_poses(upd)
@@ -75,8 +76,8 @@ def test_loop_stage1_moves_submap_with_anchor_and_schedules_finetune():
 
 
 def test_no_adjust_keeps_old_poses_and_no_ft_schedules_nothing():
-    for abl, moves in (("no-adjust", False), ("no-ft", True)):
-        m = SubmapManager(_cfg(ablations=[abl]))
+    for variant, moves in (({"adjust": False}, False), ({"finetune": False}, True)):
+        m = SubmapManager(_cfg(**variant))
         p0 = _pose(0.0)
         m.add_keyframe(Keyframe(0, _frame(0, p0), p0))
         shift = se3.make(np.eye(3), np.array([0.5, 0.0, 0.0]))

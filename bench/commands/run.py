@@ -14,8 +14,10 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, help="explicit YAML config instead of --scene")
     p.add_argument("--dataset", help="dataset kind: replica|scannet|tum|apartment|7scenes|synthetic")
     p.add_argument("--path", help="dataset folder")
-    p.add_argument("--tracker", choices=["gt", "drift", "orb"])
-    p.add_argument("--mapper", choices=["none", "octree", "ngel"])
+    p.add_argument("--tracker", help="registered tracker (gt, drift, orb, an installed 'ngel.trackers' entry point) "
+                                     "or package.module:Class (docs/plugins.md)")
+    p.add_argument("--mapper", help="registered mapper (none, octree, ngel, tsdf, an installed 'ngel.mappers' entry "
+                                    "point) or package.module:Class")
     p.add_argument("--ablate", action="append", help="comma-separated ablations: no-ft,no-adjust,no-lms,single-map,no-uncertainty")
     p.add_argument("--start", type=int)
     p.add_argument("--frames", type=int)

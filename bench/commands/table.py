@@ -1,4 +1,5 @@
-"""``bench table replica|tum|scannet|runtime|ablation-ft``: paper tables from saved run folders only."""
+"""``bench table replica|tum|scannet|runtime|ablation-ft``: paper tables from saved run folders only;
+``bench table compare --runs RUN ...``: methods side by side, one table per scene."""
 from __future__ import annotations
 
 import argparse
@@ -10,15 +11,27 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("table", help="build a paper table (Markdown, CSV, LaTeX) from saved runs + quoted numbers")
     p.add_argument("name", choices=TABLES)
-    p.add_argument("--runs", type=Path, default=Path("results/runs"), help="folder holding run folders")
+    p.add_argument("--runs", type=Path, nargs="+", default=[Path("results/runs")],
+                   help="folder holding run folders (compare: any number of run folders or such folders)")
     p.add_argument("--out", type=Path, default=Path("results/tables"), help="output folder")
     p.add_argument("--synthetic", action="store_true", help="use runs on synthetic scenes (dataset.kind=synthetic)")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    from bench.tables import build_table, dataset_hint, write_table
+    from bench.errors import BenchError
+    from bench.tables import build_compare, build_table, dataset_hint, write_table
 
+    if args.name == "compare":
+        paths = []
+        for t in build_compare(args.runs):
+            paths += write_table(t, args.out)
+            print(t.to_markdown(), end="")
+        print("wrote " + ", ".join(str(p) for p in paths))
+        return 0
+    if len(args.runs) != 1:
+        raise BenchError(f"bench table {args.name}: --runs takes one folder (several only for 'compare')")
+    args.runs = args.runs[0]
     t, runs = build_table(args.name, args.runs, synthetic=args.synthetic)
     paths = write_table(t, args.out)
     print(t.to_markdown(), end="")

@@ -1,16 +1,50 @@
-"""Mapper protocol: what the SLAM facade and the harness call on any mapper."""
+"""Mapper protocol: what the SLAM facade and the harness call on any mapper (built-in or
+third-party; the whole plugin contract, threads and message order included: docs/plugins.md)."""
 from __future__ import annotations
 
-from typing import Protocol
+import enum
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from ngel.types import Intrinsics, Keyframe, Mesh, PoseUpdate, RenderOutput
+from ngel.types import Frame, Intrinsics, Keyframe, Mesh, PoseUpdate, RenderOutput
+
+LoopHook = Callable[[str, PoseUpdate, Any], None]
+"""Called by a mapper at each loop-closing stage with (stage: before|adjusted|finetuned, the loop's
+pose update, the mapper itself so that the hook can render it). Runs on the mapping thread."""
+
+
+@dataclass(frozen=True)
+class MapperContext:
+    """Dependencies a mapper is built with. ``memory_cap_bytes``: refuse to grow the map past this
+    (0 = no cap; raise ``ngel.mapping.manager.MapMemoryError``); ``loop_hook``: see ``LoopHook``
+    (None = none)."""
+
+    device: str = "cpu"
+    seed: int = 0
+    memory_cap_bytes: int = 0
+    loop_hook: LoopHook | None = None
+
+
+class MapperInput(enum.Enum):
+    """What a mapper consumes. KEYFRAMES: ``add_keyframe`` for each keyframe; FRAMES: also
+    ``add_frame`` for every successfully tracked frame, before that frame's keyframes."""
+
+    KEYFRAMES = "keyframes"
+    FRAMES = "frames"
 
 
 class Mapper(Protocol):
+    inputs: MapperInput
+
     def add_keyframe(self, kf: Keyframe) -> dict:
         """Integrate a keyframe (lock-step: trains synchronously). Returns stats, e.g. {'iters': n, 'loss_first': .., 'loss_last': ..}."""
+        ...
+
+    def add_frame(self, frame: Frame, pose: np.ndarray) -> dict:
+        """Only when ``inputs is MapperInput.FRAMES``: integrate a tracked frame at its camera-to-world
+        ``pose`` (as tracked, world frame, metres). Returns stats."""
         ...
 
     def update_poses(self, update: PoseUpdate) -> dict:

@@ -9,17 +9,17 @@ keyframes: after a new keyframe's iterations, at most ``submaps.ft_iters_per_ste
 iterations run; the rest waits for later keyframes or ``finish``. Rendering fuses the sub-maps
 whose occupied region is in the view, per pixel by lowest uncertainty (sigma^2).
 
-Ablations (``MapperConfig.ablations``): no-ft, no-adjust, no-lms, single-map, no-uncertainty.
+Behaviour switches (``MapperConfig.variant``; the harness's ablations set them before building):
+``selection`` covis | every_n | single, ``adjust``, ``finetune``, ``fusion`` uncertainty | nearest_anchor.
 """
 from __future__ import annotations
 
 import time
-from typing import Callable
-
 import numpy as np
 import torch
 
-from ngel.config import MapperConfig
+from ngel.config import ConfigError, MapperConfig
+from ngel.mapping.base import MapperContext, MapperInput
 from ngel.geometry import se3
 from ngel.mapping import local_map_selection as lms
 from ngel.mapping.loop_closing import needs_finetune, relative_change
@@ -31,15 +31,24 @@ class MapMemoryError(MemoryError):
     """The map would grow past its memory cap; the message says by how much and what to change."""
 
 
-LoopHook = Callable[[str, PoseUpdate], None]  # (stage: before|adjusted|finetuned, the loop's pose update)
+SELECTIONS = ("covis", "every_n", "single")
+FUSIONS = ("uncertainty", "nearest_anchor")
 
 
 class SubmapManager:
-    def __init__(self, cfg: MapperConfig, device: str = "cpu", seed: int = 0) -> None:
+    inputs = MapperInput.KEYFRAMES
+
+    def __init__(self, cfg: MapperConfig, ctx: MapperContext | None = None) -> None:
+        ctx = ctx or MapperContext()
+        v = cfg.variant
+        if v.selection not in SELECTIONS:
+            raise ConfigError(f"config key 'mapper.variant.selection': {v.selection!r} is not one of {', '.join(SELECTIONS)}")
+        if v.fusion not in FUSIONS:
+            raise ConfigError(f"config key 'mapper.variant.fusion': {v.fusion!r} is not one of {', '.join(FUSIONS)}")
         self.cfg = cfg
-        self.ablations = set(cfg.ablations)
-        self.device = device
-        self.seed = seed
+        self.variant = v
+        self.device = ctx.device
+        self.seed = ctx.seed
         self.submaps: list[SubMap] = []
         self.anchors: list[int] = []  # anchor kf_id per sub-map
         self.generations: list[int] = []  # tracker map generation of each sub-map's anchor
@@ -50,10 +59,10 @@ class SubmapManager:
         self.ft_iters_done = 0
         self.loop_log: list[dict] = []
         self.selection_log: list[tuple[int, int, str, tuple[float, ...]]] = []
-        self.loop_hook: LoopHook | None = None
+        self.loop_hook = ctx.loop_hook
         self._pending_loop: PoseUpdate | None = None
         self._aabb_cache: dict[int, tuple[int, np.ndarray]] = {}
-        self.memory_cap_bytes: int = 0  # 0 = no cap
+        self.memory_cap_bytes = ctx.memory_cap_bytes  # 0 = no cap
 
     def _check_memory(self, kf_id: int) -> None:
         used = self.memory_bytes()
@@ -68,10 +77,10 @@ class SubmapManager:
     def _choose(self, kf: Keyframe) -> int | None:
         if not self.submaps:
             return None
-        if "single-map" in self.ablations:
+        if self.variant.selection == "single":
             same = [i for i, g in enumerate(self.generations) if g == kf.map_generation]
             return same[0] if same else None
-        if "no-lms" in self.ablations:
+        if self.variant.selection == "every_n":
             every = self.cfg.submaps.new_every or 10
             return None if self.n_keyframes % every == 0 else len(self.submaps) - 1
         # only sub-maps in the keyframe's tracker map (world frame) are candidates
@@ -124,7 +133,7 @@ class SubmapManager:
     def _local_ba(self, update: PoseUpdate) -> dict:
         """Small refinements: anchors follow their keyframe, keyframe poses are refreshed; no
         fine-tuning is scheduled (the ongoing training uses the refined poses)."""
-        if "no-adjust" in self.ablations:
+        if not self.variant.adjust:
             return {"kind": "local_ba", "applied": 0}
         n = 0
         for sid, sm in enumerate(self.submaps):
@@ -140,8 +149,8 @@ class SubmapManager:
     def _loop(self, update: PoseUpdate) -> dict:
         frame = update.frame_index
         if self.loop_hook is not None:
-            self.loop_hook("before", update)
-        if "no-adjust" in self.ablations:
+            self.loop_hook("before", update, self)
+        if not self.variant.adjust:
             rec = {"kind": update.kind.value, "frame": frame, "stage1_ms": 0.0, "ft_submaps": 0}
             self.loop_log.append(rec)
             return rec
@@ -152,7 +161,7 @@ class SubmapManager:
                 sm.pose = T
         stage1_ms = (time.perf_counter() - t0) * 1e3
         if self.loop_hook is not None:
-            self.loop_hook("adjusted", update)
+            self.loop_hook("adjusted", update, self)
         changed: dict[int, list] = {}
         for kid, T in update.poses.items():
             sid = self.kf_submap.get(kid)
@@ -164,7 +173,7 @@ class SubmapManager:
             changed.setdefault(sid, []).append(relative_change(old, sm.keyframes[kid].rel))
         sc = self.cfg.submaps
         ft = []
-        if "no-ft" not in self.ablations:
+        if self.variant.finetune:
             for sid, ch in changed.items():
                 if needs_finetune(ch, sc.ft_threshold_m, sc.ft_threshold_deg):
                     n_kf = len(self.submaps[sid].keyframe_ids)
@@ -176,8 +185,8 @@ class SubmapManager:
                "t_stage1_end": time.perf_counter()}
         self.loop_log.append(rec)
         self._pending_loop = update if ft else None
-        if not ft and self.loop_hook is not None and "no-ft" not in self.ablations:
-            self.loop_hook("finetuned", update)
+        if not ft and self.loop_hook is not None and self.variant.finetune:
+            self.loop_hook("finetuned", update, self)
         return {k: v for k, v in rec.items() if k != "t_stage1_end"}
 
     def _finetune(self, budget: int) -> int:
@@ -199,7 +208,7 @@ class SubmapManager:
             rec.setdefault("stage2_s", time.perf_counter() - rec.get("t_stage1_end", time.perf_counter()))
             rec.setdefault("stage2_done_at_keyframe", self.n_keyframes)
             if self.loop_hook is not None and self._pending_loop is not None:
-                self.loop_hook("finetuned", self._pending_loop)
+                self.loop_hook("finetuned", self._pending_loop, self)
                 self._pending_loop = None
         return done
 
@@ -260,7 +269,7 @@ class SubmapManager:
             return RenderOutput(z, np.zeros((h, w, 3), np.float32), z, np.full((h, w), 0.25, np.float32),
                                 np.full((h, w), -1, np.int16))
         renders = [self.submaps[i].render(c2w, K, window=wins[i]) for i in ids]
-        if "no-uncertainty" in self.ablations:
+        if self.variant.fusion == "nearest_anchor":
             dist = [float(np.linalg.norm(self.submaps[i].pose[:3, 3] - c2w[:3, 3])) for i in ids]
             return fuse_by_anchor_distance(renders, ids, dist)
         return fuse_min_uncertainty(renders, ids)
