@@ -182,3 +182,52 @@ def test_ablation_table_lists_loop_variants_with_stage_columns(tmp_path, capsys)
     assert all("0.042" in ln and "| 13 |" in ln for ln in lines)
     hdr = next(ln for ln in md.splitlines() if ln.startswith("| Method"))
     assert "PSNR @GT pose" in hdr and "Stage 1 [ms]" in hdr
+
+
+def _compare_run(root: Path, name: str, mapper: dict, metrics: dict, eval_cfg=None) -> Path:
+    run = root / name
+    run.mkdir(parents=True)
+    cfg = {"name": "synthetic/default", "device": "cpu", "dataset": {"kind": "synthetic"}, "tracker": {"kind": "gt"},
+           "mapper": mapper, "eval": eval_cfg or {"n_random": 20, "every": 0, "seed": 0, "mesh_samples": 1000, "lpips": True}}
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    (run / "metrics.json").write_text(json.dumps({"render_headline": "random20.est", **metrics}))
+    return run
+
+
+def test_compare_table_puts_methods_of_one_scene_side_by_side(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    _compare_run(runs, "tsdf1", {"kind": "tsdf", "tsdf": {"voxel_size": 0.01, "integrate": "every_frame"}},
+                 {"psnr": 20.5, "map_mb": 300.0, "mapping_s": 12.0, "n_processed": 100, "n_frames_mapped": 100})
+    _compare_run(runs, "tsdf4", {"kind": "tsdf", "tsdf": {"voxel_size": 0.04, "integrate": "keyframes"}},
+                 {"psnr": 18.0, "map_mb": 9.0})
+    _compare_run(runs, "oct", {"kind": "octree", "octree": {"voxel_size": 0.04}}, {"psnr": 23.2, "map_mb": 4.4})
+    other = _compare_run(tmp_path / "other", "x", {"kind": "my.pkg:Mapper"}, {"psnr": 1.0})
+    (other.parent / "x" / "config.yaml").write_text((other / "config.yaml").read_text().replace("synthetic/default", "room0"))
+    out = tmp_path / "t"
+    assert cli_main(["table", "compare", "--runs", str(runs), str(other), "--out", str(out)]) == 0
+    md = (out / "compare-synthetic_default.md").read_text()
+    rows = [l for l in md.splitlines() if l.startswith("| ours") or l.startswith("| TSDF")]
+    assert [r.split("|")[1].split(",")[0].strip() for r in rows] == [
+        "ours: one octree sub-map (4 cm)", "TSDF fusion 4 cm (keyframes)", "TSDF fusion 1 cm (every frame)"]
+    assert "| 20.50 |" in rows[2] and "| 300.00 | 12.0 | 100 | 100 |" in rows[2]
+    assert "same settings" in md and "random20.est" in md
+    assert (out / "compare-room0.md").is_file() and (out / "compare-synthetic_default.tex").is_file()
+    csv_rows = (out / "compare-synthetic_default.csv").read_text().splitlines()
+    assert csv_rows[0].startswith("method,kind,ate_rmse_cm,depth_l1_cm,psnr") and len(csv_rows) == 4
+
+
+def test_compare_table_warns_when_rows_were_evaluated_differently(tmp_path):
+    from bench.tables import build_compare
+
+    a = _compare_run(tmp_path, "a", {"kind": "octree"}, {"psnr": 1.0})
+    b = _compare_run(tmp_path, "b", {"kind": "tsdf"}, {"psnr": 2.0}, eval_cfg={"n_random": 100})
+    (t,) = build_compare([a, b, a])  # a folder given twice is one row
+    assert len(t.rows) == 2 and any(n.startswith("WARNING: rows were evaluated with different settings") for n in t.notes)
+
+
+def test_bad_input_compare_table_without_runs(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    for p in (tmp_path / "empty", tmp_path / "missing"):
+        assert cli_main(["table", "compare", "--runs", str(p), "--out", str(tmp_path / "t")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert str(p) in err and "\n" not in err
