@@ -23,7 +23,7 @@ from bench import runfolder as rf
 from bench.errors import BenchError
 
 REPO = Path(__file__).resolve().parent.parent
-TABLES = ("replica", "tum", "scannet", "runtime", "ablation-ft", "compare")
+TABLES = ("replica", "tum", "scannet", "runtime", "ablation-ft")  # `compare` (build_compare) takes run folders
 DATASET_OF = {"replica": "replica", "tum": "tum", "scannet": "scannet", "runtime": None, "ablation-ft": None}
 
 SRC_NGEL = "NGEL-SLAM paper (Mao et al. 2023)"

@@ -10,7 +10,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     from bench.tables import TABLES
 
     p = sub.add_parser("table", help="build a paper table (Markdown, CSV, LaTeX) from saved runs + quoted numbers")
-    p.add_argument("name", choices=TABLES)
+    p.add_argument("name", choices=(*TABLES, "compare"))
     p.add_argument("--runs", type=Path, nargs="+", default=[Path("results/runs")],
                    help="folder holding run folders (compare: any number of run folders or such folders)")
     p.add_argument("--out", type=Path, default=Path("results/tables"), help="output folder")
