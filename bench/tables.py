@@ -443,16 +443,6 @@ COMPARE_COLS = [Column("ate_rmse_cm", "ATE [cm]"), *RENDER_COLS, Column("mesh_ac
 EVAL_KEYS = ("n_random", "every", "seed", "mesh_samples", "lpips")
 
 
-def _read_config(run_dir: Path) -> dict:
-    import yaml
-
-    try:
-        d = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
-    except (OSError, yaml.YAMLError):
-        return {}
-    return d if isinstance(d, dict) else {}
-
-
 def method_label(cfg: dict) -> tuple[str, tuple]:
     """A run's method in words, from its config.yaml, and a sort key (ours first, then baselines by
     decreasing voxel size)."""
@@ -482,7 +472,7 @@ def build_compare(paths: list[Path]) -> list[Table]:
         p = Path(p)
         if not p.is_dir():
             raise BenchError(f"{p}: not a folder (give run folders or folders holding them)")
-        one = load_run(p) if (p / "config.yaml").is_file() else None
+        one = load_run(p) if (p / rf.CONFIG).is_file() else None
         found = [one] if one is not None else discover_runs(p)
         if not found:
             raise BenchError(f"{p}: no finished run folder (config.yaml + metrics.json) found")
@@ -497,7 +487,7 @@ def build_compare(paths: list[Path]) -> list[Table]:
     for scene, rs in sorted(by_scene.items()):
         rows, evals, heads = [], {}, {}
         for r in rs:
-            cfg = _read_config(r.path)
+            cfg = rf.read_config(r.path) or {}
             label, key = method_label(cfg)
             d = "CPU" if r.device.lower().startswith("cpu") else r.device
             rows.append((key, {"label": f"{label} (measured, {d})", "kind": "measured", "source": str(r.path),

@@ -6,6 +6,8 @@ import pytest
 from bench.commands.run import add_run_args, config_from_args
 from bench.errors import BenchError
 from bench.runspec import run_config
+from ngel import registry
+from ngel.config import ConfigError
 
 
 def test_options_match_the_command_line():
@@ -24,7 +26,7 @@ def test_options_match_the_command_line():
 def test_bad_options_are_one_line():
     with pytest.raises(BenchError, match="unknown run option\\(s\\) trackr"):
         run_config({"scene": "synthetic/tiny", "trackr": "gt"})
-    with pytest.raises(BenchError, match="option tracker: invalid choice: 'foo'"):
-        run_config({"scene": "synthetic/tiny", "tracker": "foo"})
+    with pytest.raises(ConfigError, match="unknown tracker 'foo'"):  # names are the registry's
+        registry.check(run_config({"scene": "synthetic/tiny", "tracker": "foo"}))
     with pytest.raises(BenchError, match="option frames: invalid int value: 'ten'"):
         run_config({"scene": "synthetic/tiny", "frames": "ten"})
