@@ -71,10 +71,10 @@ table-runtime: setup
 
 # Methods side by side on synthetic/default with GT poses: our one-sub-map octree mapper vs TSDF fusion
 # (Open3D voxel block grid, every frame) at 4, 2 and 1 cm. Reduced so that it fits a shared 2-core machine,
-# the same for every row: the first 100 frames (10 keyframes), 20 random evaluation views (eval.every=0).
+# the same for every row: the first 100 frames (10 keyframes), 5 random evaluation views (eval.every=0).
 # Finished runs are not re-run; the table is built from the run folders.
 COMPARE_DIR := results/compare
-COMPARE_RUN := --scene synthetic/default --tracker gt --set dataset.frames=100 --set eval.n_random=20 \
+COMPARE_RUN := --scene synthetic/default --tracker gt --set dataset.frames=100 --set eval.n_random=5 \
                --set eval.every=0 --quiet
 table-compare: setup
 	@test -f $(COMPARE_DIR)/synthetic_default-gt-octree/metrics.json || \
