@@ -116,7 +116,7 @@ def _install_example(target: Path) -> None:
     assert res.returncode == 0, res.stderr
 
 
-@pytest.mark.slow  # ~20 s idle (pip install + three short runs); minutes on a loaded machine
+@pytest.mark.slow  # pip install + three short runs: 200-465 s measured at load average 14-20
 def test_example_plugin_package_installs_and_runs_through_bench_run(tmp_path):
     from bench.loaders.fixtures import write_synthetic
 
