@@ -14,7 +14,7 @@ from typing import Any, Mapping
 from bench.ablations import parse_ablations
 from bench.errors import BenchError
 from bench.scenes import CONFIGS, resolve_scene
-from ngel.config import DatasetConfig, MapperConfig, ReplayConfig, RunConfig, TrackerConfig, load_config, parse_override
+from ngel.config import DatasetConfig, ReplayConfig, RunConfig, load_config, parse_override
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -31,8 +31,8 @@ def _choices(cls: type, name: str) -> tuple[str, ...]:
     return typing.get_args(typing.get_type_hints(cls)[name])
 
 
-CHOICES = {"tracker": _choices(TrackerConfig, "kind"), "mapper": _choices(MapperConfig, "kind"),
-           "mode": _choices(ReplayConfig, "mode"), "on_bad_frame": _choices(DatasetConfig, "on_bad_frame")}
+# tracker / mapper names are open (plugins) and checked by the component registry (ngel.registry)
+CHOICES = {"mode": _choices(ReplayConfig, "mode"), "on_bad_frame": _choices(DatasetConfig, "on_bad_frame")}
 _TYPES = {"start": int, "frames": int, "stride": int, "seed": int, "speed": float}
 CONFIG_OPTIONS = ("scene", "config", *FLAG_KEYS, "ablate", "set")
 # options that steer the runner, not the config (accepted and ignored here)

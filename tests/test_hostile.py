@@ -176,7 +176,7 @@ CONFIG_CASES = [
     _conf("speed-nan", "replay.speed=.nan", "'replay.speed' must be a finite number"),
     _conf("mode-unknown", "replay.mode=fast", "'replay.mode' must be one of lockstep, realtime"),
     _conf("tracker-typo", "tracker.kind=orbb", "did you mean 'orb'"),
-    _conf("mapper-kind-number", "mapper.kind=3", "'mapper.kind' must be one of none, octree, ngel"),
+    _conf("mapper-kind-number", "mapper.kind=3", "'mapper.kind': unknown mapper '3' (choose from none, octree, ngel"),
     Case("dataset-kind-unknown", "config", lambda w: _run(w, "--dataset", "kitti"),
          "'dataset.kind' must be one of replica", after=no_out),
     _conf("device-not-torch", "device=tpu", "config key 'device': 'tpu' is not a torch device"),

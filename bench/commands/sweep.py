@@ -13,8 +13,8 @@ def add_sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenes", nargs="+", required=True, metavar="SCENE", help="scene names, e.g. room0 synthetic/tiny")
     p.add_argument("--ablate", nargs="+", default=["none"], metavar="SET",
                    help="ablation sets; each may be comma-combined (no-ft,no-lms); 'none' = no ablation")
-    p.add_argument("--tracker", choices=CHOICES["tracker"])
-    p.add_argument("--mapper", choices=CHOICES["mapper"])
+    p.add_argument("--tracker", help="registered tracker or package.module:Class (checked by ngel.registry)")
+    p.add_argument("--mapper", help="registered mapper or package.module:Class (checked by ngel.registry)")
     p.add_argument("--start", type=nonneg_int)
     p.add_argument("--frames", type=nonneg_int)
     p.add_argument("--stride", type=positive_int)
