@@ -396,11 +396,31 @@ def generate(out: Path, frames: int = 300, size: tuple[int, int] = (640, 480), s
     Deterministic: the same arguments give byte-identical files.
     """
     from bench.errors import BenchError
-    from bench.io import write_text
 
     out = Path(out)
     if frames < 1:
         raise BenchError(f"synth: frames must be >= 1, got {frames}")
+    room = build_room(seed)
+    rend = Renderer(room)
+    K = intrinsics_for(size, fov_deg)
+    poses = trajectory(frames, loop=loop, seed=seed)
+    rendered = ((T, *rend.render(K, T)) for T in poses)
+    return write_sequence(out, rendered, (room.vertices, room.faces, rend.mesh_vertex_colors()), K,
+                          dict(frames=frames, size=size, seed=seed, loop=loop, fov_deg=fov_deg))
+
+
+def write_sequence(out: Path, frames, mesh: tuple[np.ndarray, np.ndarray, np.ndarray], K: Intrinsics,
+                   params: dict) -> Path:
+    """Write rendered ``frames`` (iterable of (camera-to-world 4x4, rgb uint8 HxWx3, z-depth float32
+    HxW [m], 0 = missing)) and the GT ``mesh`` (vertices, faces, vertex colours in [0, 1]) into
+    ``out`` in the Replica layout with scene.yaml (``params`` recorded in its header comment).
+
+    The folder is built next to ``out`` and renamed into place, so an interrupted run leaves no
+    half-written sequence. An existing ``out`` is replaced only if it is a synthetic sequence.
+    """
+    from bench.errors import BenchError
+    from bench.io import write_text
+
     if out.exists() and not (out / "scene.yaml").is_file():
         raise BenchError(f"{out}: exists and is not a synthetic sequence (no scene.yaml); not overwriting")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -409,22 +429,17 @@ def generate(out: Path, frames: int = 300, size: tuple[int, int] = (640, 480), s
     os.umask(umask)
     os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700; the sequence is ordinary shared data
     try:
-        room = build_room(seed)
-        rend = Renderer(room)
-        K = intrinsics_for(size, fov_deg)
-        poses = trajectory(frames, loop=loop, seed=seed)
         (tmp / "results").mkdir()
         lines = []
-        for i, T in enumerate(poses):
-            rgb, depth = rend.render(K, T)
+        for i, (T, rgb, depth) in enumerate(frames):
             d16 = np.clip(np.round(depth * REPLICA_DEPTH_SCALE), 0, 65535).astype(np.uint16)
             # plain writes: the whole folder is renamed into place at the end (atomic as a unit)
             (tmp / "results" / f"frame{i:06d}.jpg").write_bytes(_encode(".jpg", rgb))
             (tmp / "results" / f"depth{i:06d}.png").write_bytes(_encode(".png", d16))
             lines.append(" ".join(f"{x:.17g}" for x in T.reshape(-1)))
         write_text(tmp / "traj.txt", "\n".join(lines) + "\n")
-        write_mesh_ply(tmp / "mesh.ply", room.vertices, room.faces, rend.mesh_vertex_colors())
-        write_text(tmp / "scene.yaml", scene_yaml(out, K, frames=frames, size=size, seed=seed, loop=loop, fov_deg=fov_deg))
+        write_mesh_ply(tmp / "mesh.ply", *mesh)
+        write_text(tmp / "scene.yaml", scene_yaml(out, K, **params))
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
@@ -457,7 +472,8 @@ def ensure_synthetic(cfg: "DatasetConfig") -> Path:  # noqa: F821
     """The synthetic sequence at ``cfg.path`` (relative to the repo root), generated if absent.
 
     Generation parameters come from the folder name (see ``preset_for``): ``default`` = 300 frames
-    640x480 seed 0 loop, ``tiny`` = 40 frames 160x120 seed 0 loop.
+    640x480 seed 0 loop, ``tiny`` = 40 frames 160x120 seed 0 loop; ``apartment`` / ``apartment_tiny``
+    are the multi-room walk of ``bench.apartment`` (``APARTMENT_PRESETS``).
     """
     from bench.loaders.base import DataError
     from bench.loaders.common import resolve_path
@@ -465,9 +481,13 @@ def ensure_synthetic(cfg: "DatasetConfig") -> Path:  # noqa: F821
     path = resolve_path(cfg.path)
     if path.exists():
         return path
+    from bench.apartment import APARTMENT_PRESETS, generate_apartment
+
+    if path.name in APARTMENT_PRESETS:
+        return generate_apartment(path, **APARTMENT_PRESETS[path.name])
     params = preset_for(path.name)
     if params is None:
-        known = ", ".join(PRESETS)
+        known = ", ".join([*PRESETS, *APARTMENT_PRESETS])
         raise DataError(f"{path}: no such folder, and '{path.name}' is not a synthetic preset "
                         f"({known}, or f<frames>_<W>x<H>_s<seed>[_loop]); run `bench synth --out {path}`")
     return generate(path, **params)

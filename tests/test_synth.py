@@ -110,4 +110,4 @@ def test_ensure_synthetic_unknown_name(tmp_path):
     with pytest.raises(DataError) as e:
         ensure_synthetic(DatasetConfig(kind="synthetic", path=str(tmp_path / "mine")))
     assert str(e.value) == (f"{tmp_path / 'mine'}: no such folder, and 'mine' is not a synthetic preset "
-                            f"(default, tiny, or f<frames>_<W>x<H>_s<seed>[_loop]); run `bench synth --out {tmp_path / 'mine'}`")
+                            f"(default, tiny, apartment, apartment_tiny, or f<frames>_<W>x<H>_s<seed>[_loop]); run `bench synth --out {tmp_path / 'mine'}`")

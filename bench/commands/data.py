@@ -1,4 +1,5 @@
-"""``bench data check``: parse a dataset folder and print a JSON summary (exit 2 if malformed)."""
+"""``bench data check``: parse a dataset folder and print a JSON summary (exit 2 if malformed).
+``bench data stats PATH``: frame statistics of its colour images (``bench.framestats``), JSON."""
 from __future__ import annotations
 
 import argparse
@@ -21,6 +22,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--path", type=Path, required=True, help="dataset folder (relative to the current directory)")
     c.add_argument("--samples", type=positive_int, default=10, help="frames read for the depth statistics (evenly spaced)")
     c.set_defaults(func=run_check)
+    s = sub.add_parser("stats", help="frame statistics (gradient fraction, power-spectrum slope) as JSON")
+    s.add_argument("path", type=Path, help="dataset folder")
+    s.add_argument("--dataset", default=None, help="dataset kind (default: detect from the layout)")
+    s.add_argument("--samples", type=int, default=20, help="frames read (evenly spaced)")
+    s.set_defaults(func=run_stats)
 
 
 def check(kind: str | None, path: Path, samples: int = 10) -> dict:
@@ -74,4 +80,11 @@ def check(kind: str | None, path: Path, samples: int = 10) -> dict:
 
 def run_check(args: argparse.Namespace) -> int:
     print(json.dumps(check(args.dataset, args.path, args.samples), indent=2))
+    return 0
+
+
+def run_stats(args: argparse.Namespace) -> int:
+    from bench.framestats import dataset_stats
+
+    print(json.dumps(dataset_stats(args.path, args.dataset, args.samples).to_json(), indent=2))
     return 0

@@ -181,6 +181,24 @@ def parse_tum(text: str, source: str = "<export>") -> list[tuple[float, np.ndarr
     return out
 
 
+def pose_shift_summary(before: dict[int, np.ndarray], after: dict[int, np.ndarray], top: int = 5) -> str:
+    """One line: how far the keyframes in both dicts moved (camera-to-world; translation [cm],
+    rotation [deg]): median and max, and the ``top`` most moved keyframe ids (frame indices)."""
+    ids = sorted(set(before) & set(after))
+    if not ids:
+        return "no previously reported keyframe in the update"
+    dt = np.array([np.linalg.norm(after[i][:3, 3] - before[i][:3, 3]) for i in ids]) * 100.0
+    dr = []
+    for i in ids:
+        R = before[i][:3, :3].T @ after[i][:3, :3]
+        dr.append(math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))))
+    dr = np.array(dr)
+    order = np.argsort(-dt)[:top]
+    most = ", ".join(f"{ids[k]} ({dt[k]:.1f} cm, {dr[k]:.2f} deg)" for k in order)
+    return (f"keyframes {ids[0]}..{ids[-1]} moved: translation median {np.median(dt):.2f} cm, max {dt.max():.2f} cm; "
+            f"rotation median {np.median(dr):.3f} deg, max {dr.max():.3f} deg; most moved: {most}")
+
+
 def pose_moved(a: np.ndarray, b: np.ndarray, eps_m: float, eps_deg: float) -> bool:
     dt = float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
     c = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1.0) / 2.0
@@ -535,6 +553,7 @@ class OrbSlam3Tracker:
             text = ""
         entries = parse_tum(text, str(self._export))
         self.export_ms.append((time.perf_counter() - t0) * 1e3)
+        before = dict(self.book.current)  # poses last reported, to log how far a loop moved them
         bu = self.book.update(entries, frame_index, map_changed=changed)
         if entries:
             self._map_has_kf = True
@@ -560,7 +579,7 @@ class OrbSlam3Tracker:
                 self._merged_gens = set(range(self.book.generation + 1))
             if bu.update.kind is not PoseUpdateKind.LOCAL_BA:
                 self._log(f"frame {frame_index}: {bu.update.kind.value}: {len(bu.update.poses)} keyframe poses, "
-                          f"{len(bu.update.removed)} removed")
+                          f"{len(bu.update.removed)} removed; {pose_shift_summary(before, bu.update.poses)}")
         self.poll_ms.append((time.perf_counter() - t0) * 1e3)
         return tuple(kfs), bu.update
 
