@@ -161,6 +161,9 @@ def make_fake_binding(script):
                 self.kfs.append((self.ts[-2], _pose(0.01 * (self.i - 1))))
             if action == "newmap":
                 self.kfs = []
+            if action == "loop":  # loop correction: every keyframe moves 5 cm along x
+                self.kfs = [(t, se3.make(np.eye(3), np.array([0.05, 0, 0])) @ T) for t, T in self.kfs]
+                self.changed = True
             pose = _pose(0.01 * self.i) if state is FakeState.OK else (np.eye(4) if state is FakeState.RECENTLY_LOST else None)
             os.write(1, f"native: frame {self.i} {state.name}\n".encode())  # like C++ std::cout: fd 1
             return FakeResult(state, pose)
@@ -169,7 +172,8 @@ def make_fake_binding(script):
             return np.arange(60, dtype=np.float32).reshape(20, 3) * 0.1
 
         def map_changed(self):
-            return False
+            c, self.changed = getattr(self, "changed", False), False
+            return c
 
         def save_keyframe_trajectory_tum(self, path):
             Path(path).write_text("\n".join(_tum_line(t, T) for t, T in self.kfs))
@@ -219,6 +223,23 @@ def test_lost_and_new_map_with_fake_binding(vocab5, tmp_path):
     tr.close()
     text = log.read_text()
     assert "new map 1 started" in text and "native: frame 4 RECENTLY_LOST" in text
+
+
+def test_loop_logged_and_recorded_with_fake_binding(vocab5, tmp_path):
+    S = FakeState
+    script = [(S.OK, None), (S.OK, "kf"), (S.OK, None), (S.OK, "kf"), (S.OK, "loop"), (S.OK, None)]
+    log = tmp_path / "orb.log"
+    tr = O.OrbSlam3Tracker(K, OrbConfig(), vocab_path=vocab5, log_path=log, binding=make_fake_binding(script),
+                           capture_stdout=False)
+    res = [tr.track(_frame(i)) for i in range(len(script))]
+    ups = [r.pose_update for r in res if r.pose_update is not None and r.pose_update.kind is PoseUpdateKind.LOOP]
+    assert len(ups) == 1 and ups[0].frame_index == 4 and sorted(ups[0].poses) == [0, 2]
+    tr.close()
+    text = log.read_text()
+    assert "frame 4: loop: 2 keyframe poses, 0 removed; keyframes 0..2 moved: translation median 5.00 cm, max 5.00 cm" in text
+    ev = np.load(tmp_path / "orb_events" / "frame000004.npz")
+    assert str(ev["kind"]) == "loop" and ev["ids"].tolist() == [0, 2]
+    np.testing.assert_allclose(ev["after"][:, 0, 3] - ev["before"][:, 0, 3], 0.05, atol=1e-6)
 
 
 def test_covisibility_and_poll_every_with_fake_binding(vocab5, tmp_path):

@@ -580,8 +580,27 @@ class OrbSlam3Tracker:
             if bu.update.kind is not PoseUpdateKind.LOCAL_BA:
                 self._log(f"frame {frame_index}: {bu.update.kind.value}: {len(bu.update.poses)} keyframe poses, "
                           f"{len(bu.update.removed)} removed; {pose_shift_summary(before, bu.update.poses)}")
+                self._record_event(bu.update, before)
         self.poll_ms.append((time.perf_counter() - t0) * 1e3)
         return tuple(kfs), bu.update
+
+    def _record_event(self, update: PoseUpdate, before: dict[int, np.ndarray]) -> None:
+        """Keep a loop / map-merge update on disk next to the log (``<log stem>_events/frame<N>.npz``:
+        keyframe ids, their poses as last reported and as corrected, camera-to-world) so that it
+        can be replayed through a mapper without ORB-SLAM3 (tests/data holds one)."""
+        ids = np.array(sorted(update.poses), np.int64)
+        prev = np.stack([before.get(int(i), np.full((4, 4), np.nan)) for i in ids]) if len(ids) else np.zeros((0, 4, 4))
+        new = np.stack([update.poses[int(i)] for i in ids]) if len(ids) else np.zeros((0, 4, 4))
+        d = self.log_path.parent / f"{self.log_path.stem}_events"
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            tmp = d / f".frame{update.frame_index:06d}.npz"
+            with open(tmp, "wb") as f:
+                np.savez_compressed(f, kind=update.kind.value, frame=update.frame_index, ids=ids, before=prev, after=new,
+                                    removed=np.array(update.removed, np.int64))
+            os.replace(tmp, d / f"frame{update.frame_index:06d}.npz")
+        except OSError as e:
+            self._log(f"frame {update.frame_index}: could not record the {update.kind.value} event: {e}")
 
     @property
     def map_generation(self) -> int:
