@@ -1,4 +1,6 @@
 """Sub-map manager: local map selection re-uses a revisited sub-map; loop closing stages."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -123,3 +125,47 @@ def test_submap_render_window_and_stride():
     outside = np.ones_like(part.depth, bool)
     outside[rows, cols] = False
     assert np.all(part.depth[outside] == 0) and np.all(part.uncertainty[outside] == 0.25)
+
+
+ORB_LOOP = Path(__file__).parent / "data" / "orbslam3_apartment_loop.npz"
+
+
+def test_recorded_orbslam3_loop_replayed_through_manager():
+    """A loop closure ORB-SLAM3 made on synthetic/apartment (``<log>_events/frame<N>.npz`` of a run:
+    keyframe poses as last reported before the loop and as corrected by it) replayed through the
+    manager: keyframes enter at their pre-loop poses (sub-maps of 20 consecutive keyframes), then
+    the recorded LOOP update. Stage 1 must put every sub-map at its anchor's corrected pose at once,
+    and stage 2 must be scheduled for exactly the sub-maps whose keyframes moved relative to their
+    anchor by more than the thresholds, and finish."""
+    from ngel.mapping.loop_closing import relative_change
+
+    ev = np.load(ORB_LOOP)
+    assert str(ev["kind"]) == "loop"
+    ids, before, after = ev["ids"].tolist(), ev["before"], ev["after"]
+    keep = [k for k in range(len(ids)) if np.isfinite(before[k]).all()]
+    ids, before, after = [ids[k] for k in keep], before[keep], after[keep]
+    assert len(ids) >= 40
+    cfg = _cfg()
+    cfg.train.iters_per_keyframe = 1
+    cfg.submaps.ft_iters_per_keyframe = 1
+    m = SubmapManager(cfg)
+    chunk = 20
+    for k, (i, T) in enumerate(zip(ids, before)):
+        cov = {} if k % chunk == 0 else {ids[k - 1]: 0.9}
+        m.add_keyframe(Keyframe(i, _frame(i, T), T, cov))
+    groups = [ids[a:a + chunk] for a in range(0, len(ids), chunk)]
+    assert m.stats()["n_submaps"] == len(groups)
+    stages = []
+    m.loop_hook = lambda stage, upd: stages.append(stage)
+    poses_after = dict(zip(ids, after))
+    rec = m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, int(ev["frame"]), poses_after))
+    assert rec["stage1_ms"] < 50
+    expect_ft = 0
+    for sid, g in enumerate(groups):
+        np.testing.assert_allclose(m.submaps[sid].pose, poses_after[g[0]], atol=1e-9)
+        A0, A1 = before[ids.index(g[0])], poses_after[g[0]]
+        moved = [relative_change(se3.inv(A0) @ before[ids.index(i)], se3.inv(A1) @ poses_after[i]) for i in g]
+        expect_ft += any(c.trans_m > cfg.submaps.ft_threshold_m or c.rot_deg > cfg.submaps.ft_threshold_deg for c in moved)
+    assert rec["ft_submaps"] == expect_ft > 0  # the recorded loop bends the trajectory inside sub-maps
+    m.finish()
+    assert m.stats()["ft_pending_iters"] == 0 and stages == ["before", "adjusted", "finetuned"]

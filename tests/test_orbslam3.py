@@ -76,6 +76,31 @@ def test_book_ids_by_timestamp_lag_updates_and_removal():
     assert bu.unknown == 1
 
 
+def test_book_holds_loop_like_change_until_map_changed():
+    book = O.KeyframeBook(loop_like_min=3, hold_polls=2)
+    ts = [float(i) for i in range(10)]
+    for i, t in enumerate(ts):
+        book.register_frame(t, i)
+    parse = lambda rows: O.parse_tum("\n".join(_tum_line(ts[i], T) for i, T in rows))  # noqa: E731
+    bu = book.update(parse([(i, _pose(0.1 * i)) for i in range(5)]), frame_index=5)
+    for i, T in bu.new:
+        book.accept(i, T)
+    moved = parse([(i, _pose(0.1 * i + 0.03)) for i in range(5)])  # all 5 keyframes moved 3 cm
+    bu = book.update(moved, frame_index=6)
+    assert bu.update is None and bu.held == 5
+    bu = book.update(moved, frame_index=7, map_changed=True)  # the flag arrives: one LOOP with all moves
+    assert bu.update.kind is PoseUpdateKind.LOOP and bu.held == 0
+    assert bu.update.poses[0][0, 3] == pytest.approx(0.03, abs=1e-6)
+    # without the flag the change is released as LOCAL_BA after hold_polls polls
+    again = parse([(i, _pose(0.1 * i + 0.06)) for i in range(5)])
+    assert book.update(again, frame_index=8).held == 5 and book.update(again, frame_index=9).held == 5
+    bu = book.update(again, frame_index=10)
+    assert bu.update.kind is PoseUpdateKind.LOCAL_BA and len(bu.update.poses) == 5
+    # a local change (2 of 5 keyframes) is never held
+    bu = book.update(parse([(0, _pose(0.07)), (1, _pose(0.17))] + [(i, _pose(0.1 * i + 0.06)) for i in range(2, 5)]), 11)
+    assert bu.update.kind is PoseUpdateKind.LOCAL_BA and sorted(bu.update.poses) == [0, 1]
+
+
 def test_book_new_map_and_merge():
     book = O.KeyframeBook()
     for i in range(30):

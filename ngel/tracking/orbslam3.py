@@ -211,14 +211,27 @@ class BookUpdate:
     new: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (kf_id, pose), ascending id
     update: PoseUpdate | None = None
     unknown: int = 0  # exported timestamps that match no frame we fed
+    held: int = 0  # keyframes of a loop-like pose change held back, waiting for map_changed
 
 
 class KeyframeBook:
-    """Turns successive keyframe exports into new keyframes and pose updates (no C++ involved)."""
+    """Turns successive keyframe exports into new keyframes and pose updates (no C++ involved).
 
-    def __init__(self, pose_eps_m: float = 1e-3, pose_eps_deg: float = 0.05) -> None:
+    Loop-correction race: ORB-SLAM3 moves the keyframes (loop correction, essential graph) before it
+    raises ``map_changed``, so one export can show a loop's pose changes without the flag. A
+    pose diff that moves more than ``loop_like_min`` keyframes and more than half of them (local BA
+    only moves the current keyframe's neighbourhood) is therefore held back for up to
+    ``hold_polls`` polls: if ``map_changed`` comes meanwhile, the whole change is reported as the
+    LOOP it is (so the mapper fine-tunes); otherwise it is reported as LOCAL_BA after all.
+    """
+
+    def __init__(self, pose_eps_m: float = 1e-3, pose_eps_deg: float = 0.05, loop_like_min: int = 30,
+                 hold_polls: int = 3) -> None:
         self.pose_eps_m = pose_eps_m
         self.pose_eps_deg = pose_eps_deg
+        self.loop_like_min = loop_like_min
+        self.hold_polls = hold_polls
+        self.held = 0  # consecutive polls a loop-like LOCAL_BA diff has been held back
         self.ts_index: dict[int, int] = {}
         self.current: dict[int, np.ndarray] = {}  # kf_id -> pose last reported (current map)
         self.parked: dict[int, np.ndarray] = {}  # keyframes of inactive maps
@@ -263,6 +276,12 @@ class KeyframeBook:
             kind = PoseUpdateKind.LOCAL_BA
             poses = {i: exported[i] for i in known
                      if i not in self.current or pose_moved(self.current[i], exported[i], self.pose_eps_m, self.pose_eps_deg)}
+            loop_like = len(poses) > self.loop_like_min and len(poses) > len(self.current) / 2
+            if loop_like and self.held < self.hold_polls:
+                self.held += 1  # not applied: the next export diffs against the same poses
+                out.held = len(poses)
+                return out
+        self.held = 0
         if poses or removed or kind is not PoseUpdateKind.LOCAL_BA:
             out.update = PoseUpdate(kind, frame_index, {i: p.copy() for i, p in poses.items()}, removed)
         for i in removed:
@@ -559,6 +578,9 @@ class OrbSlam3Tracker:
             self._map_has_kf = True
         if bu.unknown:
             self._log(f"frame {frame_index}: {bu.unknown} exported keyframe timestamps match no frame")
+        if bu.held:
+            self._log(f"frame {frame_index}: {bu.held} keyframes moved without map_changed (loop correction "
+                      f"in progress?); held back ({self.book.held}/{self.book.hold_polls})")
         kfs = []
         for kf_id, pose in bu.new:
             b = self._buf.get(kf_id)
