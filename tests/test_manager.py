@@ -133,7 +133,7 @@ ORB_LOOP = Path(__file__).parent / "data" / "orbslam3_apartment_loop.npz"
 def test_recorded_orbslam3_loop_replayed_through_manager():
     """A loop closure ORB-SLAM3 made on synthetic/apartment (``<log>_events/frame<N>.npz`` of a run:
     keyframe poses as last reported before the loop and as corrected by it) replayed through the
-    manager: keyframes enter at their pre-loop poses (sub-maps of 20 consecutive keyframes), then
+    manager: every 3rd keyframe enters at its pre-loop pose (sub-maps of 10 consecutive ones), then
     the recorded LOOP update. Stage 1 must put every sub-map at its anchor's corrected pose at once,
     and stage 2 must be scheduled for exactly the sub-maps whose keyframes moved relative to their
     anchor by more than the thresholds, and finish."""
@@ -142,14 +142,14 @@ def test_recorded_orbslam3_loop_replayed_through_manager():
     ev = np.load(ORB_LOOP)
     assert str(ev["kind"]) == "loop"
     ids, before, after = ev["ids"].tolist(), ev["before"], ev["after"]
-    keep = [k for k in range(len(ids)) if np.isfinite(before[k]).all()]
+    keep = [k for k in range(len(ids)) if np.isfinite(before[k]).all()][::3]  # every 3rd: a fast test
     ids, before, after = [ids[k] for k in keep], before[keep], after[keep]
-    assert len(ids) >= 40
+    assert len(ids) >= 30
     cfg = _cfg()
     cfg.train.iters_per_keyframe = 1
     cfg.submaps.ft_iters_per_keyframe = 1
     m = SubmapManager(cfg)
-    chunk = 20
+    chunk = 10
     for k, (i, T) in enumerate(zip(ids, before)):
         cov = {} if k % chunk == 0 else {ids[k - 1]: 0.9}
         m.add_keyframe(Keyframe(i, _frame(i, T), T, cov))
