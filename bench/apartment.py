@@ -172,33 +172,27 @@ class _Builder:
         return self.add(_box(np.asarray(lo, float), np.asarray(hi, float), step), surf)
 
 
-def _wall_x(b: _Builder, x0: float, x1: float, y0: float, y1: float, gaps: list[tuple[float, float]], casing) -> None:
-    """Wall along y (thickness x0..x1) from y0 to y1 with door gaps (ya, yb)."""
-    edges = [y0] + [v for g in gaps for v in g] + [y1]
+def _wall(b: _Builder, axis: int, t0: float, t1: float, s0: float, s1: float, gaps: list[tuple[float, float]],
+          casing: Surface) -> None:
+    """Full-height wall whose thickness runs t0..t1 along world ``axis`` (0 = x, 1 = y) and whose
+    length runs s0..s1 along the other plan axis, with door gaps (a, b) along it: lintels above
+    DOOR_H and 7 cm casings 1.5 cm proud on both faces."""
+    def box(t_lo, s_lo, z_lo, t_hi, s_hi, z_hi, surf, step=0.25):
+        lo, hi = [0.0, 0.0, z_lo], [0.0, 0.0, z_hi]
+        lo[axis], hi[axis] = t_lo, t_hi
+        lo[1 - axis], hi[1 - axis] = s_lo, s_hi
+        b.box(lo, hi, surf, step=step)
+
+    edges = [s0] + [v for g in gaps for v in g] + [s1]
     for a, c in zip(edges[::2], edges[1::2]):
         if c > a:
-            b.box([x0, a, 0], [x1, c, HEIGHT], Surface(ARCH), step=0.1)
-    for ya, yb in gaps:
-        b.box([x0, ya, DOOR_H], [x1, yb, HEIGHT], Surface(ARCH), step=0.1)
-        for s in (-1, 1):  # casings on both faces
-            xf = x0 - 0.015 if s < 0 else x1
-            b.box([xf, ya - 0.07, 0], [xf + 0.015, ya, DOOR_H + 0.07], casing)
-            b.box([xf, yb, 0], [xf + 0.015, yb + 0.07, DOOR_H + 0.07], casing)
-            b.box([xf, ya - 0.07, DOOR_H], [xf + 0.015, yb + 0.07, DOOR_H + 0.07], casing)
-
-
-def _wall_y(b: _Builder, y0: float, y1: float, x0: float, x1: float, gaps: list[tuple[float, float]], casing) -> None:
-    edges = [x0] + [v for g in gaps for v in g] + [x1]
-    for a, c in zip(edges[::2], edges[1::2]):
-        if c > a:
-            b.box([a, y0, 0], [c, y1, HEIGHT], Surface(ARCH), step=0.1)
-    for xa, xb in gaps:
-        b.box([xa, y0, DOOR_H], [xb, y1, HEIGHT], Surface(ARCH), step=0.1)
-        for s in (-1, 1):
-            yf = y0 - 0.015 if s < 0 else y1
-            b.box([xa - 0.07, yf, 0], [xa, yf + 0.015, DOOR_H + 0.07], casing)
-            b.box([xb, yf, 0], [xb + 0.07, yf + 0.015, DOOR_H + 0.07], casing)
-            b.box([xa - 0.07, yf, DOOR_H], [xb + 0.07, yf + 0.015, DOOR_H + 0.07], casing)
+            box(t0, a, 0, t1, c, HEIGHT, Surface(ARCH), step=0.1)
+    for ga, gb in gaps:
+        box(t0, ga, DOOR_H, t1, gb, HEIGHT, Surface(ARCH), step=0.1)
+        for tf in (t0 - 0.015, t1):  # casings on both faces
+            box(tf, ga - 0.07, 0, tf + 0.015, ga, DOOR_H + 0.07, casing)
+            box(tf, gb, 0, tf + 0.015, gb + 0.07, DOOR_H + 0.07, casing)
+            box(tf, ga - 0.07, DOOR_H, tf + 0.015, gb + 0.07, DOOR_H + 0.07, casing)
 
 
 def _picture(b: _Builder, rng: np.random.Generator, image: int, center, normal_axis: int, sign: int,
@@ -278,13 +272,13 @@ def build_apartment(seed: int = 0) -> Apartment:
     b.add(_grid(np.array([0.0, 0.0, 0.0]), np.array([X, 0, 0]), np.array([0, Y, 0]), 0.1), Surface(ARCH))
     b.add(_grid(np.array([0.0, 0.0, HEIGHT]), np.array([0, Y, 0]), np.array([X, 0, 0]), 0.1), Surface(ARCH))
     # outer walls
-    _wall_x(b, -WALL, 0.0, 0.0, Y, [], casing)
-    _wall_x(b, X, X + WALL, 0.0, Y, [], casing)
-    _wall_y(b, -WALL, 0.0, -WALL, X + WALL, [], casing)
-    _wall_y(b, Y, Y + WALL, -WALL, X + WALL, [], casing)
+    _wall(b, 0, -WALL, 0.0, 0.0, Y, [], casing)
+    _wall(b, 0, X, X + WALL, 0.0, Y, [], casing)
+    _wall(b, 1, -WALL, 0.0, -WALL, X + WALL, [], casing)
+    _wall(b, 1, Y, Y + WALL, -WALL, X + WALL, [], casing)
     # inner walls with doors
-    _wall_x(b, 6.0, 6.1, 0.0, Y, [DOORS[0][2:], DOORS[1][2:]], casing)
-    _wall_y(b, 5.0, 5.1, 0.0, 6.0, [DOORS[2][:2]], casing)
+    _wall(b, 0, 6.0, 6.1, 0.0, Y, [DOORS[0][2:], DOORS[1][2:]], casing)
+    _wall(b, 1, 5.0, 5.1, 0.0, 6.0, [DOORS[2][:2]], casing)
     # skirting boards (8 cm) along every room wall
     skirt = Surface(FLAT, (0.95, 0.94, 0.91))
     for r in ROOMS:
@@ -571,18 +565,11 @@ class ApartmentRenderer:
     after the sensor model (noise seeded by the frame index)."""
 
     def __init__(self, ap: Apartment, sensor: SensorModel | None = None) -> None:
-        import open3d as o3d
+        from bench.synth import raycasting_scene
 
         self.ap = ap
         self.sensor = sensor or SensorModel()
-        mesh = o3d.t.geometry.TriangleMesh()
-        mesh.vertex.positions = o3d.core.Tensor(ap.vertices.astype(np.float32))
-        mesh.triangle.indices = o3d.core.Tensor(ap.faces)
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(mesh)
-        v = ap.vertices[ap.faces]
-        nrm = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-        self.face_normals = (nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)).astype(np.float32)
+        self.scene, self.face_normals = raycasting_scene(ap.vertices, ap.faces)
         self._dirs: dict = {}
 
     def _ideal(self, K, c2w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

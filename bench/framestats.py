@@ -83,20 +83,15 @@ def _summary(v: list[float]) -> StatSummary:
 
 def dataset_stats(path: Path, kind: str | None = None, samples: int = 20) -> FrameStats:
     """Statistics over ``samples`` evenly spaced frames of the dataset at ``path`` (DataError if none)."""
-    from bench.loaders import DataError, detect_kind, open_sequence
+    from bench.loaders import DataError
     from bench.loaders.base import BadFrameError
-    from ngel.config import DatasetConfig
+    from bench.loaders.folder import evenly_spaced, open_folder
 
-    path = Path(path).expanduser().absolute()
     if samples < 1:
         raise DataError(f"--samples must be >= 1, got {samples}")
-    if kind is None:
-        kind = detect_kind(path)
-        if kind is None:
-            raise DataError(f"{path}: not a folder of any known dataset layout; pass --dataset")
-    seq = open_sequence(DatasetConfig(kind=kind, path=str(path)))
+    seq = open_folder(path, kind)
     n = len(seq)
-    picks = sorted(set(np.linspace(0, n - 1, min(samples, n)).round().astype(int).tolist()))
+    picks = evenly_spaced(n, samples)
     grads, slopes, used = [], [], []
     for i in picks:
         try:

@@ -248,21 +248,27 @@ def texture(points: np.ndarray, axis: np.ndarray, surface: np.ndarray, shade: np
 
 # ----------------------------------------------------------------------------- rendering
 
+def raycasting_scene(vertices: np.ndarray, faces: np.ndarray):
+    """Open3D ray-casting scene of a triangle soup and its unit face normals (F, 3) float32
+    (right-handed winding v0, v1, v2)."""
+    import open3d as o3d
+
+    mesh = o3d.t.geometry.TriangleMesh()
+    mesh.vertex.positions = o3d.core.Tensor(vertices.astype(np.float32))
+    mesh.triangle.indices = o3d.core.Tensor(faces)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(mesh)
+    v = vertices[faces]
+    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    return scene, (n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)).astype(np.float32)
+
+
 class Renderer:
     """Ray caster over a Room; ``render`` returns (rgb uint8 HxWx3, z-depth float32 HxW metres)."""
 
     def __init__(self, room: Room) -> None:
-        import open3d as o3d
-
         self.room = room
-        mesh = o3d.t.geometry.TriangleMesh()
-        mesh.vertex.positions = o3d.core.Tensor(room.vertices.astype(np.float32))
-        mesh.triangle.indices = o3d.core.Tensor(room.faces)
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(mesh)
-        v = room.vertices[room.faces]
-        n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-        self.face_normals = (n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)).astype(np.float32)
+        self.scene, self.face_normals = raycasting_scene(room.vertices, room.faces)
         self.face_axis, self.face_shade, self.face_bits = surface_attributes(self.face_normals, room.face_surface)
         self._dirs: dict = {}
 

@@ -3,14 +3,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 
 from bench.apartment import (IDEAL_SENSOR, ROOMS, SensorModel, WALK_M_PER_FRAME, apartment_trajectory,
                              generate_apartment, in_door, path_length, room_of)
 from bench.errors import BenchError
-from bench.synth import REPLICA_DEPTH_SCALE, intrinsics_for
+from bench.synth import intrinsics_for
+
+from conftest import assert_depth_matches_mesh
 
 
 @pytest.fixture(scope="module")
@@ -28,22 +29,7 @@ def test_deterministic_and_noise_seeded(ideal, tmp_path):
 
 
 def test_ideal_depth_matches_mesh(ideal):
-    import open3d as o3d
-
-    mesh = o3d.t.io.read_triangle_mesh(str(ideal / "mesh.ply"))
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(mesh)
-    K = intrinsics_for((80, 60))
-    poses = np.loadtxt(ideal / "traj.txt").reshape(-1, 4, 4)
-    rng = np.random.default_rng(0)
-    for i, T in enumerate(poses):
-        d = cv2.imread(str(ideal / f"results/depth{i:06d}.png"), cv2.IMREAD_UNCHANGED) / REPLICA_DEPTH_SCALE
-        u, v = rng.integers(0, 80, 50), rng.integers(0, 60, 50)
-        dirs = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones(50)], 1) @ T[:3, :3].T
-        unit = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-        rays = np.concatenate([np.broadcast_to(T[:3, 3], (50, 3)), unit], 1).astype(np.float32)
-        z = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy() * (unit @ T[:3, 2])
-        np.testing.assert_allclose(d[v, u], z, atol=1.0 / REPLICA_DEPTH_SCALE + 2e-4)
+    assert_depth_matches_mesh(ideal, intrinsics_for((80, 60)))
 
 
 def test_sensor_noise_grows_with_depth_and_holes():

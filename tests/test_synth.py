@@ -8,8 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from bench.synth import REPLICA_DEPTH_SCALE, build_room, ensure_synthetic, generate, intrinsics_for, trajectory
+from bench.synth import build_room, ensure_synthetic, generate, intrinsics_for, trajectory
 from ngel.config import DatasetConfig
+
+from conftest import assert_depth_matches_mesh
 
 
 @pytest.fixture(scope="module")
@@ -26,24 +28,7 @@ def test_deterministic_for_a_seed(seq, tmp_path):
 
 
 def test_depth_matches_mesh(seq):
-    import open3d as o3d
-
-    mesh = o3d.t.io.read_triangle_mesh(str(seq / "mesh.ply"))
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(mesh)
-    K = intrinsics_for((80, 60))
-    poses = np.loadtxt(seq / "traj.txt").reshape(-1, 4, 4)
-    rng = np.random.default_rng(0)
-    for i, T in enumerate(poses):
-        d = cv2.imread(str(seq / f"results/depth{i:06d}.png"), cv2.IMREAD_UNCHANGED).astype(np.float64) / REPLICA_DEPTH_SCALE
-        u, v = rng.integers(0, 80, 50), rng.integers(0, 60, 50)
-        dirs_cam = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones(50)], 1)
-        dirs = dirs_cam @ T[:3, :3].T
-        unit = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-        rays = np.concatenate([np.broadcast_to(T[:3, 3], (50, 3)), unit], 1).astype(np.float32)
-        dist = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()  # ray length along unit rays
-        z = dist * (unit @ T[:3, :3][:, 2])  # -> z-depth (distance along the optical axis)
-        np.testing.assert_allclose(d[v, u], z, atol=1.0 / REPLICA_DEPTH_SCALE + 2e-4)
+    assert_depth_matches_mesh(seq, intrinsics_for((80, 60)))
 
 
 def test_loop_returns_to_start_and_speed():

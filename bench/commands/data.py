@@ -31,18 +31,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def check(kind: str | None, path: Path, samples: int = 10) -> dict:
     """Summary dict of the sequence at ``path`` (see ``bench data check``). Raises DataError."""
-    from bench.loaders import DataError, detect_kind, open_sequence
     from bench.loaders.base import BadFrameError
-    from ngel.config import DatasetConfig
+    from bench.loaders.folder import evenly_spaced, open_folder
 
-    path = path.expanduser().absolute()
-    if kind is None:
-        kind = detect_kind(path)
-        if kind is None:
-            raise DataError(f"{path}: not a folder of any known dataset layout; pass --dataset")
-    seq = open_sequence(DatasetConfig(kind=kind, path=str(path)))
+    seq = open_folder(path, kind)
     n = len(seq)
-    picks = sorted(set(np.linspace(0, n - 1, min(samples, n)).round().astype(int).tolist()))
+    picks = evenly_spaced(n, samples)
     lo, hi, fracs, bad = np.inf, -np.inf, [], []
     for i in picks:
         try:
