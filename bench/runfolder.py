@@ -79,6 +79,7 @@ CHECKPOINT = "checkpoint.pt"
 SUMMARY = "metrics.json"
 EVALUATION = "eval.json"
 ORB_LOG = "orbslam3.log"
+ORB_EVENTS = "orbslam3_events"  # loop / map-merge updates the ORB-SLAM3 tracker recorded (<log stem>_events)
 RENDERS = "renders"
 GT_FRAMES = "gt_frames"
 LOOP_RENDERS = "loop"
