@@ -83,3 +83,13 @@ def test_ensure_synthetic_knows_apartment_presets(tmp_path, monkeypatch):
     monkeypatch.setattr("bench.apartment.generate_apartment", lambda path, **kw: calls.append((path, kw)) or path)
     S.ensure_synthetic(DatasetConfig(kind="synthetic", path=str(tmp_path / "apartment_tiny")))
     assert calls and calls[0][1]["size"] == (160, 120)
+
+
+def test_bench_synth_apartment_cli(tmp_path, capsys):
+    from bench.cli import main
+
+    assert main(["synth", "--preset", "apartment", "--out", str(tmp_path / "apt"), "--frames", "2", "--size", "32x24",
+                 "--motion-blur", "2"]) == 0
+    assert "wrote 2 frames 32x24" in capsys.readouterr().out
+    assert len(list((tmp_path / "apt" / "results").glob("frame*.jpg"))) == 2
+    assert main(["synth", "--preset", "apartment", "--out", str(tmp_path / "x"), "--step", "0"]) == 2
