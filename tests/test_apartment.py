@@ -92,4 +92,6 @@ def test_bench_synth_apartment_cli(tmp_path, capsys):
                  "--motion-blur", "2"]) == 0
     assert "wrote 2 frames 32x24" in capsys.readouterr().out
     assert len(list((tmp_path / "apt" / "results").glob("frame*.jpg"))) == 2
-    assert main(["synth", "--preset", "apartment", "--out", str(tmp_path / "x"), "--step", "0"]) == 2
+    with pytest.raises(SystemExit) as e:  # argparse: one line, exit 2
+        main(["synth", "--preset", "apartment", "--out", str(tmp_path / "x"), "--step", "0"])
+    assert e.value.code == 2
