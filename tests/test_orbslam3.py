@@ -76,6 +76,31 @@ def test_book_ids_by_timestamp_lag_updates_and_removal():
     assert bu.unknown == 1
 
 
+def test_book_holds_loop_like_change_until_map_changed():
+    book = O.KeyframeBook(loop_like_min=3, hold_polls=2)
+    ts = [float(i) for i in range(10)]
+    for i, t in enumerate(ts):
+        book.register_frame(t, i)
+    parse = lambda rows: O.parse_tum("\n".join(_tum_line(ts[i], T) for i, T in rows))  # noqa: E731
+    bu = book.update(parse([(i, _pose(0.1 * i)) for i in range(5)]), frame_index=5)
+    for i, T in bu.new:
+        book.accept(i, T)
+    moved = parse([(i, _pose(0.1 * i + 0.03)) for i in range(5)])  # all 5 keyframes moved 3 cm
+    bu = book.update(moved, frame_index=6)
+    assert bu.update is None and bu.held == 5
+    bu = book.update(moved, frame_index=7, map_changed=True)  # the flag arrives: one LOOP with all moves
+    assert bu.update.kind is PoseUpdateKind.LOOP and bu.held == 0
+    assert bu.update.poses[0][0, 3] == pytest.approx(0.03, abs=1e-6)
+    # without the flag the change is released as LOCAL_BA after hold_polls polls
+    again = parse([(i, _pose(0.1 * i + 0.06)) for i in range(5)])
+    assert book.update(again, frame_index=8).held == 5 and book.update(again, frame_index=9).held == 5
+    bu = book.update(again, frame_index=10)
+    assert bu.update.kind is PoseUpdateKind.LOCAL_BA and len(bu.update.poses) == 5
+    # a local change (2 of 5 keyframes) is never held
+    bu = book.update(parse([(0, _pose(0.07)), (1, _pose(0.17))] + [(i, _pose(0.1 * i + 0.06)) for i in range(2, 5)]), 11)
+    assert bu.update.kind is PoseUpdateKind.LOCAL_BA and sorted(bu.update.poses) == [0, 1]
+
+
 def test_book_new_map_and_merge():
     book = O.KeyframeBook()
     for i in range(30):
@@ -161,6 +186,9 @@ def make_fake_binding(script):
                 self.kfs.append((self.ts[-2], _pose(0.01 * (self.i - 1))))
             if action == "newmap":
                 self.kfs = []
+            if action == "loop":  # loop correction: every keyframe moves 5 cm along x
+                self.kfs = [(t, se3.make(np.eye(3), np.array([0.05, 0, 0])) @ T) for t, T in self.kfs]
+                self.changed = True
             pose = _pose(0.01 * self.i) if state is FakeState.OK else (np.eye(4) if state is FakeState.RECENTLY_LOST else None)
             os.write(1, f"native: frame {self.i} {state.name}\n".encode())  # like C++ std::cout: fd 1
             return FakeResult(state, pose)
@@ -169,7 +197,8 @@ def make_fake_binding(script):
             return np.arange(60, dtype=np.float32).reshape(20, 3) * 0.1
 
         def map_changed(self):
-            return False
+            c, self.changed = getattr(self, "changed", False), False
+            return c
 
         def save_keyframe_trajectory_tum(self, path):
             Path(path).write_text("\n".join(_tum_line(t, T) for t, T in self.kfs))
@@ -219,6 +248,23 @@ def test_lost_and_new_map_with_fake_binding(vocab5, tmp_path):
     tr.close()
     text = log.read_text()
     assert "new map 1 started" in text and "native: frame 4 RECENTLY_LOST" in text
+
+
+def test_loop_logged_and_recorded_with_fake_binding(vocab5, tmp_path):
+    S = FakeState
+    script = [(S.OK, None), (S.OK, "kf"), (S.OK, None), (S.OK, "kf"), (S.OK, "loop"), (S.OK, None)]
+    log = tmp_path / "orb.log"
+    tr = O.OrbSlam3Tracker(K, OrbConfig(), vocab_path=vocab5, log_path=log, binding=make_fake_binding(script),
+                           capture_stdout=False)
+    res = [tr.track(_frame(i)) for i in range(len(script))]
+    ups = [r.pose_update for r in res if r.pose_update is not None and r.pose_update.kind is PoseUpdateKind.LOOP]
+    assert len(ups) == 1 and ups[0].frame_index == 4 and sorted(ups[0].poses) == [0, 2]
+    tr.close()
+    text = log.read_text()
+    assert "frame 4: loop: 2 keyframe poses, 0 removed; keyframes 0..2 moved: translation median 5.00 cm, max 5.00 cm" in text
+    ev = np.load(tmp_path / "orb_events" / "frame000004.npz")
+    assert str(ev["kind"]) == "loop" and ev["ids"].tolist() == [0, 2]
+    np.testing.assert_allclose(ev["after"][:, 0, 3] - ev["before"][:, 0, 3], 0.05, atol=1e-6)
 
 
 def test_covisibility_and_poll_every_with_fake_binding(vocab5, tmp_path):

@@ -181,6 +181,24 @@ def parse_tum(text: str, source: str = "<export>") -> list[tuple[float, np.ndarr
     return out
 
 
+def pose_shift_summary(before: dict[int, np.ndarray], after: dict[int, np.ndarray], top: int = 5) -> str:
+    """One line: how far the keyframes in both dicts moved (camera-to-world; translation [cm],
+    rotation [deg]): median and max, and the ``top`` most moved keyframe ids (frame indices)."""
+    ids = sorted(set(before) & set(after))
+    if not ids:
+        return "no previously reported keyframe in the update"
+    dt = np.array([np.linalg.norm(after[i][:3, 3] - before[i][:3, 3]) for i in ids]) * 100.0
+    dr = []
+    for i in ids:
+        R = before[i][:3, :3].T @ after[i][:3, :3]
+        dr.append(math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))))
+    dr = np.array(dr)
+    order = np.argsort(-dt)[:top]
+    most = ", ".join(f"{ids[k]} ({dt[k]:.1f} cm, {dr[k]:.2f} deg)" for k in order)
+    return (f"keyframes {ids[0]}..{ids[-1]} moved: translation median {np.median(dt):.2f} cm, max {dt.max():.2f} cm; "
+            f"rotation median {np.median(dr):.3f} deg, max {dr.max():.3f} deg; most moved: {most}")
+
+
 def pose_moved(a: np.ndarray, b: np.ndarray, eps_m: float, eps_deg: float) -> bool:
     dt = float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
     c = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1.0) / 2.0
@@ -193,14 +211,27 @@ class BookUpdate:
     new: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (kf_id, pose), ascending id
     update: PoseUpdate | None = None
     unknown: int = 0  # exported timestamps that match no frame we fed
+    held: int = 0  # keyframes of a loop-like pose change held back, waiting for map_changed
 
 
 class KeyframeBook:
-    """Turns successive keyframe exports into new keyframes and pose updates (no C++ involved)."""
+    """Turns successive keyframe exports into new keyframes and pose updates (no C++ involved).
 
-    def __init__(self, pose_eps_m: float = 1e-3, pose_eps_deg: float = 0.05) -> None:
+    Loop-correction race: ORB-SLAM3 moves the keyframes (loop correction, essential graph) before it
+    raises ``map_changed``, so one export can show a loop's pose changes without the flag. A
+    pose diff that moves more than ``loop_like_min`` keyframes and more than half of them (local BA
+    only moves the current keyframe's neighbourhood) is therefore held back for up to
+    ``hold_polls`` polls: if ``map_changed`` comes meanwhile, the whole change is reported as the
+    LOOP it is (so the mapper fine-tunes); otherwise it is reported as LOCAL_BA after all.
+    """
+
+    def __init__(self, pose_eps_m: float = 1e-3, pose_eps_deg: float = 0.05, loop_like_min: int = 30,
+                 hold_polls: int = 3) -> None:
         self.pose_eps_m = pose_eps_m
         self.pose_eps_deg = pose_eps_deg
+        self.loop_like_min = loop_like_min
+        self.hold_polls = hold_polls
+        self.held = 0  # consecutive polls a loop-like LOCAL_BA diff has been held back
         self.ts_index: dict[int, int] = {}
         self.current: dict[int, np.ndarray] = {}  # kf_id -> pose last reported (current map)
         self.parked: dict[int, np.ndarray] = {}  # keyframes of inactive maps
@@ -245,6 +276,12 @@ class KeyframeBook:
             kind = PoseUpdateKind.LOCAL_BA
             poses = {i: exported[i] for i in known
                      if i not in self.current or pose_moved(self.current[i], exported[i], self.pose_eps_m, self.pose_eps_deg)}
+            loop_like = len(poses) > self.loop_like_min and len(poses) > len(self.current) / 2
+            if loop_like and self.held < self.hold_polls:
+                self.held += 1  # not applied: the next export diffs against the same poses
+                out.held = len(poses)
+                return out
+        self.held = 0
         if poses or removed or kind is not PoseUpdateKind.LOCAL_BA:
             out.update = PoseUpdate(kind, frame_index, {i: p.copy() for i, p in poses.items()}, removed)
         for i in removed:
@@ -535,11 +572,15 @@ class OrbSlam3Tracker:
             text = ""
         entries = parse_tum(text, str(self._export))
         self.export_ms.append((time.perf_counter() - t0) * 1e3)
+        before = dict(self.book.current)  # poses last reported, to log how far a loop moved them
         bu = self.book.update(entries, frame_index, map_changed=changed)
         if entries:
             self._map_has_kf = True
         if bu.unknown:
             self._log(f"frame {frame_index}: {bu.unknown} exported keyframe timestamps match no frame")
+        if bu.held:
+            self._log(f"frame {frame_index}: {bu.held} keyframes moved without map_changed (loop correction "
+                      f"in progress?); held back ({self.book.held}/{self.book.hold_polls})")
         kfs = []
         for kf_id, pose in bu.new:
             b = self._buf.get(kf_id)
@@ -560,9 +601,28 @@ class OrbSlam3Tracker:
                 self._merged_gens = set(range(self.book.generation + 1))
             if bu.update.kind is not PoseUpdateKind.LOCAL_BA:
                 self._log(f"frame {frame_index}: {bu.update.kind.value}: {len(bu.update.poses)} keyframe poses, "
-                          f"{len(bu.update.removed)} removed")
+                          f"{len(bu.update.removed)} removed; {pose_shift_summary(before, bu.update.poses)}")
+                self._record_event(bu.update, before)
         self.poll_ms.append((time.perf_counter() - t0) * 1e3)
         return tuple(kfs), bu.update
+
+    def _record_event(self, update: PoseUpdate, before: dict[int, np.ndarray]) -> None:
+        """Keep a loop / map-merge update on disk next to the log (``<log stem>_events/frame<N>.npz``:
+        keyframe ids, their poses as last reported and as corrected, camera-to-world) so that it
+        can be replayed through a mapper without ORB-SLAM3 (tests/data holds one)."""
+        ids = np.array(sorted(update.poses), np.int64)
+        prev = np.stack([before.get(int(i), np.full((4, 4), np.nan)) for i in ids]) if len(ids) else np.zeros((0, 4, 4))
+        new = np.stack([update.poses[int(i)] for i in ids]) if len(ids) else np.zeros((0, 4, 4))
+        d = self.log_path.parent / f"{self.log_path.stem}_events"
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            tmp = d / f".frame{update.frame_index:06d}.npz"
+            with open(tmp, "wb") as f:
+                np.savez_compressed(f, kind=update.kind.value, frame=update.frame_index, ids=ids, before=prev, after=new,
+                                    removed=np.array(update.removed, np.int64))
+            os.replace(tmp, d / f"frame{update.frame_index:06d}.npz")
+        except OSError as e:
+            self._log(f"frame {update.frame_index}: could not record the {update.kind.value} event: {e}")
 
     @property
     def map_generation(self) -> int:
