@@ -149,15 +149,14 @@ def test_recorded_orbslam3_loop_replayed_through_manager():
     cfg = _cfg()
     cfg.train.iters_per_keyframe = 1
     cfg.submaps.ft_iters_per_keyframe = 1
-    m = SubmapManager(cfg)
+    stages = []
+    m = SubmapManager(cfg, MapperContext(loop_hook=lambda stage, upd, mapper: stages.append(stage)))
     chunk = 10
     for k, (i, T) in enumerate(zip(ids, before)):
         cov = {} if k % chunk == 0 else {ids[k - 1]: 0.9}
         m.add_keyframe(Keyframe(i, _frame(i, T), T, cov))
     groups = [ids[a:a + chunk] for a in range(0, len(ids), chunk)]
     assert m.stats()["n_submaps"] == len(groups)
-    stages = []
-    m.loop_hook = lambda stage, upd: stages.append(stage)
     poses_after = dict(zip(ids, after))
     rec = m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, int(ev["frame"]), poses_after))
     assert rec["stage1_ms"] < 50
