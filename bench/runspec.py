@@ -23,7 +23,7 @@ FLAG_KEYS = {
     "start": "dataset.start", "frames": "dataset.frames", "stride": "dataset.stride", "mode": "replay.mode",
     "speed": "replay.speed", "seed": "seed", "vocab": "tracker.orb.vocab", "on_bad_frame": "dataset.on_bad_frame",
 }
-CHOICES = {"tracker": ("gt", "drift", "orb"), "mapper": ("none", "octree", "ngel"),
+CHOICES = {"tracker": ("gt", "drift", "orb", "o3d"), "mapper": ("none", "octree", "ngel"),
            "mode": ("lockstep", "realtime"), "on_bad_frame": ("skip", "error")}
 _TYPES = {"start": int, "frames": int, "stride": int, "seed": int, "speed": float}
 CONFIG_OPTIONS = ("scene", "config", *FLAG_KEYS, "ablate", "set")

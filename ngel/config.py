@@ -66,12 +66,42 @@ class DatasetConfig:
     on_bad_frame: str = "skip"  # skip | error
 
 
+PERTURB_KINDS = ("color_noise", "depth_noise", "depth_holes", "motion_blur", "exposure", "frame_drop")
+_PERTURB_DOMAIN = {  # kind -> (low, high, unit) of ``level`` (see bench/perturb.py for each meaning)
+    "color_noise": (0.0, 255.0, "std in 8-bit units"), "depth_noise": (0.0, 1.0, "std [m] at 1 m"),
+    "depth_holes": (0.0, 1.0, "fraction of 16 px blocks"), "motion_blur": (1.0, 200.0, "kernel length [px]"),
+    "exposure": (0.0, 8.0, "std [stops]"), "frame_drop": (0.0, 1.0, "drop probability"),
+}
+
+
+@dataclass
+class PerturbConfig:
+    """One deterministic input perturbation applied by the replay (``bench/perturb.py``)."""
+
+    kind: str = "color_noise"  # one of PERTURB_KINDS
+    level: float = 0.0  # meaning and domain per kind: _PERTURB_DOMAIN
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.kind not in PERTURB_KINDS:
+            close = difflib.get_close_matches(str(self.kind), PERTURB_KINDS, n=1, cutoff=0.5)
+            hint = f"; did you mean '{close[0]}'?" if close else f" (one of {', '.join(PERTURB_KINDS)})"
+            raise ConfigError(f"config key 'replay.perturb.kind': unknown perturbation {self.kind!r}{hint}")
+        lo, hi, unit = _PERTURB_DOMAIN[self.kind]
+        if not lo <= self.level <= hi:
+            raise ConfigError(f"config key 'replay.perturb.level' for {self.kind} must be in [{lo:g}, {hi:g}] "
+                              f"({unit}), got {self.level!r}")
+        if self.seed < 0:
+            raise ConfigError(f"config key 'replay.perturb.seed' must be >= 0, got {self.seed}")
+
+
 @dataclass
 class ReplayConfig:
     rate_hz: float = 10.0
     mode: str = "lockstep"  # lockstep | realtime
     speed: float = 1.0  # realtime only: >1 plays faster than recorded, <1 slower
     blackout: list[int] = field(default_factory=list)  # [first, end) frame indices delivered black with zero depth
+    perturb: list[PerturbConfig] = field(default_factory=list)  # applied in order to every delivered frame
 
 
 @dataclass
@@ -98,11 +128,54 @@ class OrbConfig:
 
 
 @dataclass
+class O3dConfig:
+    """Open3D tensor RGB-D odometry (``ngel/tracking/o3d_odometry.py``); metres, degrees."""
+
+    mode: str = "frame_to_frame"  # frame_to_frame | frame_to_model (TSDF voxel block grid ray-cast)
+    method: str = "auto"  # auto | hybrid | point_to_plane | intensity; auto = hybrid (frame_to_frame),
+    # point_to_plane (frame_to_model, as Open3D's dense SLAM; hybrid against the model's ray-cast colour
+    # measured 10.2 vs 2.0 cm ATE on 60 redkitchen frames)
+    iterations: list[int] = field(default_factory=lambda: [10, 5, 3])  # per pyramid level, finest first
+    depth_max: float = 3.0  # (0, 100]
+    depth_diff: float = 0.07  # correspondence depth-outlier threshold, (0, 1]
+    min_fitness: float = 0.1  # [0, 1]: fewer valid correspondences -> frame lost
+    max_translation_m: float = 0.3  # > 0: a larger step from the reference frame -> lost
+    max_rotation_deg: float = 30.0  # (0, 180]
+    voxel_size: float = 0.02  # frame_to_model, (0, 1]
+    block_resolution: int = 8  # frame_to_model, [1, 64]
+    block_count: int = 20000  # frame_to_model, >= 1
+    trunc_voxels: float = 8.0  # frame_to_model, > 0
+
+    def __post_init__(self) -> None:
+        k = "tracker.o3d."
+        if self.mode not in ("frame_to_frame", "frame_to_model"):
+            raise ConfigError(f"config key '{k}mode' must be frame_to_frame or frame_to_model, got {self.mode!r}")
+        if self.method not in ("auto", "hybrid", "point_to_plane", "intensity"):
+            raise ConfigError(f"config key '{k}method' must be auto, hybrid, point_to_plane or intensity, "
+                              f"got {self.method!r}")
+        if not self.iterations or any(n < 1 for n in self.iterations):
+            raise ConfigError(f"config key '{k}iterations' must be a non-empty list of integers >= 1, got {self.iterations}")
+        checks = (("depth_max", 0.0 < self.depth_max <= 100.0, "in (0, 100]"),
+                  ("depth_diff", 0.0 < self.depth_diff <= 1.0, "in (0, 1]"),
+                  ("min_fitness", 0.0 <= self.min_fitness <= 1.0, "in [0, 1]"),
+                  ("max_translation_m", self.max_translation_m > 0.0, "> 0"),
+                  ("max_rotation_deg", 0.0 < self.max_rotation_deg <= 180.0, "in (0, 180]"),
+                  ("voxel_size", 0.0 < self.voxel_size <= 1.0, "in (0, 1]"),
+                  ("block_resolution", 1 <= self.block_resolution <= 64, "in [1, 64]"),
+                  ("block_count", self.block_count >= 1, ">= 1"),
+                  ("trunc_voxels", self.trunc_voxels > 0.0, "> 0"))
+        for name, ok, dom in checks:
+            if not ok:
+                raise ConfigError(f"config key '{k}{name}' must be {dom}, got {getattr(self, name)!r}")
+
+
+@dataclass
 class TrackerConfig:
-    kind: str = "gt"  # gt | drift | orb
-    keyframe_every: int = 10  # gt/drift: every k-th processed frame is a keyframe
+    kind: str = "gt"  # gt | drift | orb | o3d
+    keyframe_every: int = 10  # gt/drift/o3d: every k-th processed (tracked) frame is a keyframe
     drift: DriftConfig = field(default_factory=DriftConfig)
     orb: OrbConfig = field(default_factory=OrbConfig)
+    o3d: O3dConfig = field(default_factory=O3dConfig)
 
 
 @dataclass
@@ -158,12 +231,32 @@ class MapperConfig:
 
 
 @dataclass
+class DiagnosticsConfig:
+    """Per-frame diagnostics and failure detection (``bench/eval/diagnostics.py``)."""
+
+    spike_k: float = 5.0  # > 1: an RPE (translational or rotational) above k x the run's median is a spike
+    rpe_delta: int = 1  # >= 1: RPE between tracked frames this many tracked frames apart
+    spike_min_cm: float = 0.5  # >= 0: translational RPE below this is never a spike (GT-like runs: median ~ 0)
+    spike_min_deg: float = 0.5  # >= 0: same for rotational RPE
+
+    def __post_init__(self) -> None:
+        if self.spike_min_cm < 0 or self.spike_min_deg < 0:
+            raise ConfigError("config keys 'eval.diagnostics.spike_min_cm' / 'spike_min_deg' must be >= 0, got "
+                              f"{self.spike_min_cm!r} / {self.spike_min_deg!r}")
+        if not self.spike_k > 1.0:
+            raise ConfigError(f"config key 'eval.diagnostics.spike_k' must be > 1, got {self.spike_k!r}")
+        if self.rpe_delta < 1:
+            raise ConfigError(f"config key 'eval.diagnostics.rpe_delta' must be >= 1, got {self.rpe_delta!r}")
+
+
+@dataclass
 class EvalConfig:
     n_random: int = 100
     every: int = 5
     seed: int = 0
     mesh_samples: int = 200000
     lpips: bool = True
+    diagnostics: DiagnosticsConfig = field(default_factory=DiagnosticsConfig)
 
 
 @dataclass

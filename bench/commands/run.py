@@ -14,7 +14,7 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, help="explicit YAML config instead of --scene")
     p.add_argument("--dataset", help="dataset kind: replica|scannet|tum|apartment|7scenes|synthetic")
     p.add_argument("--path", help="dataset folder")
-    p.add_argument("--tracker", choices=["gt", "drift", "orb"])
+    p.add_argument("--tracker", choices=["gt", "drift", "orb", "o3d"])
     p.add_argument("--mapper", choices=["none", "octree", "ngel"])
     p.add_argument("--ablate", action="append", help="comma-separated ablations: no-ft,no-adjust,no-lms,single-map,no-uncertainty")
     p.add_argument("--start", type=int)

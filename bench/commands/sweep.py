@@ -11,7 +11,7 @@ def add_sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenes", nargs="+", required=True, metavar="SCENE", help="scene names, e.g. room0 synthetic/tiny")
     p.add_argument("--ablate", nargs="+", default=["none"], metavar="SET",
                    help="ablation sets; each may be comma-combined (no-ft,no-lms); 'none' = no ablation")
-    p.add_argument("--tracker", choices=["gt", "drift", "orb"])
+    p.add_argument("--tracker", choices=["gt", "drift", "orb", "o3d"])
     p.add_argument("--mapper", choices=["none", "octree", "ngel"])
     p.add_argument("--start", type=int)
     p.add_argument("--frames", type=int)
