@@ -11,6 +11,8 @@ Files (names are the constants below; all whole-file writes are atomic, see :mod
 ``latency.csv``             runner      per replayed frame, :data:`LATENCY_HEADER` (simulated seconds)
 ``latency_kf.csv``          runner      per keyframe, :data:`KF_HEADER` (simulated seconds)
 ``memory.csv``              runner      per integrated keyframe, :data:`MEMORY_HEADER` (bytes)
+``frames.csv``              runner      per consumed frame, :data:`FRAMES_HEADER` (timestamp [s], tracking
+                                        state or dropped/skipped, tracker map generation, pose-update kind)
 ``traj_online.tum``         runner      pose as estimated when each frame was tracked
 ``traj_est.tum``            runner      the tracker's final trajectory
 ``traj_kf_est.tum``         runner      final poses of the keyframes
@@ -23,6 +25,8 @@ Files (names are the constants below; all whole-file writes are atomic, see :mod
 ``checkpoint.pt``           runner      resume state (lock-step only; removed when the run finishes)
 ``metrics.json``            runner      the **summary record** (written last)
 ``eval.json``               evaluator   the **evaluation record** (``bench eval`` rewrites it)
+``per_frame.csv``           evaluator   per replayed frame, :data:`PER_FRAME_HEADER` (``bench/eval/diagnostics.py``)
+``failures.csv``            evaluator   one row per detected failure, :data:`FAILURES_HEADER`
 ==========================  ==========  =================================================================
 
 TUM trajectories: one line ``t tx ty tz qx qy qz qw`` per pose, camera-to-world, metres, OpenCV axes.
@@ -64,6 +68,9 @@ RUN_LOG = "run.log"
 LATENCY = "latency.csv"
 LATENCY_KF = "latency_kf.csv"
 MEMORY = "memory.csv"
+FRAMES = "frames.csv"
+PER_FRAME = "per_frame.csv"
+FAILURES = "failures.csv"
 TRAJ_ONLINE = "traj_online.tum"
 TRAJ_EST = "traj_est.tum"
 TRAJ_KF_EST = "traj_kf_est.tum"
@@ -80,13 +87,16 @@ RENDERS = "renders"
 GT_FRAMES = "gt_frames"
 LOOP_RENDERS = "loop"
 FRAMES_TXT = "frames.txt"
-APPEND_LOGS = (LATENCY, LATENCY_KF, TRAJ_ONLINE, MEMORY)  # flushed per line; truncated on resume
+APPEND_LOGS = (LATENCY, LATENCY_KF, TRAJ_ONLINE, MEMORY, FRAMES)  # flushed per line; truncated on resume
 RENDER_SUFFIXES = (".rgb.png", ".depth.png", ".unc.npy", ".submap.png")
 
 # ----------------------------------------------------------------------------- headers
 LATENCY_HEADER = "frame,scheduled_s,start_s,end_s,state,keyframe,dropped"
 KF_HEADER = "kf_id,arrival_s,tracked_s,integrated_s,iters,loss_first,loss_last,loss_settled_iter"
 MEMORY_HEADER = "kf_index,map_bytes,n_submaps"
+FRAMES_HEADER = "frame,timestamp,state,map_generation,pose_update"
+PER_FRAME_HEADER = "frame,timestamp,state,is_keyframe,event,ate_cm,rpe_trans_cm,rpe_rot_deg,depth_l1_cm,psnr_db"
+FAILURES_HEADER = "kind,frame,end_frame,value,threshold,detail"
 LATENCY_COLS = tuple(LATENCY_HEADER.split(","))
 KF_COLS = tuple(KF_HEADER.split(","))
 MEMORY_COLS = tuple(MEMORY_HEADER.split(","))

@@ -8,6 +8,7 @@ build (or restore) the components, replay, write the trajectories, summarise, ev
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import logging
 import os
 import time
@@ -77,7 +78,11 @@ def build_tracker(cfg: RunConfig, intrinsics, run_dir: Path, fps: float = 10.0):
         vocab = resolve_vocab(t.orb.vocab)
         return make_tracker(vocab, intrinsics, t.orb, log_path=run_dir / rf.ORB_LOG,
                             depth_scale=1.0, work_dir=run_dir, fps=fps)
-    raise BenchError(f"unknown tracker '{t.kind}' (gt, drift, orb)")
+    if t.kind == "o3d":
+        from ngel.tracking.o3d_odometry import O3dOdometryTracker
+
+        return O3dOdometryTracker(intrinsics, t.o3d, t.keyframe_every)
+    raise BenchError(f"unknown tracker '{t.kind}' (gt, drift, orb, o3d)")
 
 
 def build_mapper(cfg: RunConfig):
@@ -109,6 +114,14 @@ def _settled_iter(losses: list[float]) -> int:
 
 
 @dataclass(frozen=True)
+class _Dropped:
+    """A frame the perturbed camera did not deliver (``frame_drop``)."""
+
+    index: int
+    timestamp: float
+
+
+@dataclass(frozen=True)
 class _FrameMeta:
     timestamp: float
     gt_pose: np.ndarray | None
@@ -126,12 +139,15 @@ class _RunState:
         self.lat_log = rf.AppendLog(run_dir / rf.LATENCY, rf.LATENCY_HEADER)
         self.online = rf.AppendLog(run_dir / rf.TRAJ_ONLINE)
         self.mem_log = rf.AppendLog(run_dir / rf.MEMORY, rf.MEMORY_HEADER)
+        self.frames_log = rf.AppendLog(run_dir / rf.FRAMES, rf.FRAMES_HEADER)
+        self.n_perturb_dropped = 0
         self.n_lost = 0
         self.n_skipped = 0
         self.n_mapped = 0
         self.loop_events: list[dict] = []
 
-    _FIELDS = ("frames", "sched", "tracked_at", "kf_ids", "n_lost", "n_skipped", "n_mapped", "loop_events")
+    _FIELDS = ("frames", "sched", "tracked_at", "kf_ids", "n_lost", "n_skipped", "n_mapped", "loop_events",
+               "n_perturb_dropped")
 
     def snapshot(self) -> dict:
         return {k: getattr(self, k) for k in self._FIELDS}
@@ -141,7 +157,7 @@ class _RunState:
             setattr(self, k, snap[k])
 
     def close(self) -> None:
-        for f in (self.kf_log, self.lat_log, self.online, self.mem_log):
+        for f in (self.kf_log, self.lat_log, self.online, self.mem_log, self.frames_log):
             f.close()
 
 
@@ -328,6 +344,11 @@ class _Replayer:
                          on_map_event=self.on_map_event)
         self.sched_of = {p: s for p, s in rp.plan}
         self.blackout = _blackout(cfg, log)
+        self.perturbs = list(cfg.replay.perturb)
+        self.in_digest = hashlib.sha256()  # over every delivered frame's images: equal digests = identical input
+        if self.perturbs:
+            log.warning("input perturbations: " + ", ".join(f"{p.kind} {p.level:g} (seed {p.seed})"
+                                                            for p in self.perturbs))
         from tqdm import tqdm
 
         self.bar = tqdm(total=len(rp.plan), initial=k0, desc="replay", unit="frame", disable=quiet, leave=False)
@@ -355,19 +376,32 @@ class _Replayer:
                 k: v for k, v in ev.stats.items() if isinstance(v, (int, float, str))}})
             self.log.info(f"pose update at frame {ev.kf_id}: {ev.stats}")
 
-    def load(self, pos: int) -> Frame | BadFrameError:
+    def load(self, pos: int) -> Frame | BadFrameError | _Dropped:
+        """The camera: a frame as delivered (perturbed when ``replay.perturb`` says so)."""
         try:
-            return self.rp.seq.load(pos)
+            frame = self.rp.seq.load(pos)
         except BadFrameError as e:
             return e
+        if not self.perturbs:
+            return frame
+        from bench import perturb
 
-    def consume(self, frame: Frame | BadFrameError) -> FrameOutcome:
+        out = perturb.apply(frame, self.perturbs)
+        self.in_digest.update(perturb.digest(out))
+        return _Dropped(frame.index, frame.timestamp) if out is None else out
+
+    def consume(self, frame: Frame | BadFrameError | _Dropped) -> FrameOutcome:
         st = self.st
+        if isinstance(frame, _Dropped):
+            st.n_perturb_dropped += 1
+            st.frames_log.write(f"{frame.index},{frame.timestamp:.6f},dropped,,")
+            return FrameOutcome("dropped", False)
         if isinstance(frame, BadFrameError):
             if self.cfg.dataset.on_bad_frame == "error":
                 raise BenchError(str(frame)) from None
             self.log.warning(f"skipping frame {frame.index}: {frame}")
             st.n_skipped += 1
+            st.frames_log.write(f"{frame.index},,skipped,,")
             return FrameOutcome("skipped", False)
         pos = frame.index
         if self.blackout[0] <= pos < self.blackout[1]:  # scripted camera failure: black image, no depth
@@ -383,6 +417,8 @@ class _Replayer:
             st.online.write(se3.pose_to_tum(frame.timestamp, res.pose))
         else:
             st.n_lost += 1
+        upd = res.pose_update.kind.value if res.pose_update is not None else ""
+        st.frames_log.write(f"{pos},{frame.timestamp:.6f},{res.state.value},{res.map_generation},{upd}")
         return FrameOutcome(res.state.value, bool(res.new_keyframes))
 
     def on_timing(self, tm: FrameTiming) -> None:
@@ -492,9 +528,14 @@ def _run_stages(cfg: RunConfig, out: Path, log: logging.Logger, quiet: bool, res
     st = _RunState(out)
     tracker, mapper, k0, t_sim0 = _build_components(cfg, rp, out, st, ckpt, log)
     _wire_mapper(cfg, mapper, out, rp.seq)
-    final = _Replayer(cfg, rp, out, st, tracker, mapper, log, resample, k0, quiet).run(k0, t_sim0)
+    replayer = _Replayer(cfg, rp, out, st, tracker, mapper, log, resample, k0, quiet)
+    final = replayer.run(k0, t_sim0)
     _write_trajectories(out, final, st)
     metrics = _run_stats(cfg, rp, out, st, mapper, final, k0, ckpt is not None, log, quiet)
+    if replayer.perturbs:
+        metrics["n_perturb_dropped"] = st.n_perturb_dropped
+        if ckpt is None:  # a resumed run did not see (nor hash) the frames before its checkpoint
+            metrics["perturb_digest"] = replayer.in_digest.hexdigest()
     metrics = _evaluate(out, metrics, log, t_wall0)
     rf.write_summary(out, metrics)  # written last: a finished run's mark
     (out / CKPT).unlink(missing_ok=True)

@@ -61,6 +61,8 @@ def tracking_time(path: str | Path) -> dict:
     dropped = pd.to_numeric(df.get("dropped", 0), errors="coerce").fillna(0).to_numpy(float) > 0
     dt = (pd.to_numeric(df["end_s"], errors="coerce") - pd.to_numeric(df["start_s"], errors="coerce")).to_numpy(float)
     ok = ~dropped & np.isfinite(dt)
+    if "state" in df.columns:  # frames the tracker never saw (perturbation drop, unreadable) have no tracking time
+        ok &= ~df["state"].astype(str).str.strip().isin(["dropped", "skipped"]).to_numpy()
     ms = dt[ok] * 1000.0
     out = {"track_ms_p50": _pct(ms, 50), "track_ms_p95": _pct(ms, 95), "n_frames": int(len(df)),
            "n_dropped": int(dropped.sum())}
