@@ -8,7 +8,9 @@ Keys (all optional): ``ate_rmse_cm`` (+ ``ate_mean_cm``, ``ate_median_cm``, ``at
 lpips,n_frames}``; headline ``depth_l1_cm``/``psnr``/``ssim``/``lpips`` (= random100 at the est pose if
 present, else gt pose; ``render_headline`` says which); ``mesh_acc_cm``, ``mesh_comp_cm``,
 ``mesh_comp_ratio`` (percent of GT samples within 5 cm), ``mesh_culled``; ``latency_kf_ms_p50/p95/max``,
-``kf_integrated_before_next``, ``track_ms_p50/p95``; ``map_mb``; ``notes`` (list of strings).
+``kf_integrated_before_next``, ``track_ms_p50/p95``; ``map_mb``; ``diag_*`` and ``failures`` (per-frame
+diagnostics, also written as ``per_frame.csv`` / ``failures.csv``: ``bench/eval/diagnostics.py``);
+``notes`` (list of strings).
 """
 from __future__ import annotations
 
@@ -226,6 +228,15 @@ def _cost(run_dir: Path, res: dict, notes: list[str]) -> None:
         res.update(out)
 
 
+def _diagnostics(run_dir: Path, cfg: dict, res: dict, notes: list[str]) -> None:
+    from bench.eval.diagnostics import run_diagnostics
+
+    try:
+        run_diagnostics(run_dir, cfg, res, notes)
+    except _EXPECTED as e:
+        notes.append(f"diagnostics skipped: {e}")
+
+
 def evaluate_run(run_dir: str | Path, write: bool = True, with_lpips: bool | None = None,
                  lpips_weights: str | Path | None = None, mesh_samples: int | None = None) -> dict:
     """All available metrics of ``run_dir`` as a flat dict (also written to ``run_dir/eval.json``)."""
@@ -248,6 +259,7 @@ def evaluate_run(run_dir: str | Path, write: bool = True, with_lpips: bool | Non
         lambda: _renders(run_dir, res, notes, depth_scale, with_lpips, lpips_weights),
         lambda: _mesh(run_dir, cfg, metrics, res, notes, mesh_samples),
         lambda: _cost(run_dir, res, notes),
+        lambda: _diagnostics(run_dir, cfg, res, notes),
     )
     for step in steps:
         try:

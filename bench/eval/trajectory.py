@@ -70,9 +70,11 @@ def _sorted_unique(arr: np.ndarray) -> np.ndarray:
     return a[keep]
 
 
-def align_and_errors(est: np.ndarray, gt: np.ndarray, max_diff: float = MAX_DIFF_S) -> AlignedTrajectories:
-    """Associate, SE(3)-align (Umeyama, no scale) copies of ``est`` onto ``gt``; per-pose errors in cm."""
-    from evo.core import metrics, sync
+def associate_and_align(est: np.ndarray, gt: np.ndarray, max_diff: float = MAX_DIFF_S):
+    """(ref, est_aligned, alignment): evo ``PoseTrajectory3D`` copies of the associated poses, the
+    estimate SE(3)-aligned onto the reference (Umeyama, no scale; centroid shift when < 3 or collinear
+    positions). The ATE, per-frame errors and RPE all use this one association and alignment."""
+    from evo.core import sync
 
     est = _sorted_unique(np.asarray(est, dtype=np.float64))
     gt = _sorted_unique(np.asarray(gt, dtype=np.float64))
@@ -95,12 +97,48 @@ def align_and_errors(est: np.ndarray, gt: np.ndarray, max_diff: float = MAX_DIFF
         T = np.eye(4)
         T[:3, 3] = ref.positions_xyz.mean(0) - est_a.positions_xyz.mean(0)
         est_a.transform(T)
+    return ref, est_a, alignment
+
+
+def align_and_errors(est: np.ndarray, gt: np.ndarray, max_diff: float = MAX_DIFF_S) -> AlignedTrajectories:
+    """Associate, SE(3)-align (Umeyama, no scale) copies of ``est`` onto ``gt``; per-pose errors in cm."""
+    from evo.core import metrics
+
+    ref, est_a, alignment = associate_and_align(est, gt, max_diff)
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((ref, est_a))
     return AlignedTrajectories(
         t=np.array(ref.timestamps), gt_xyz=np.array(ref.positions_xyz), est_xyz=np.array(est_a.positions_xyz),
         errors_cm=np.asarray(ape.error, dtype=np.float64) * 100.0, alignment=alignment,
     )
+
+
+@dataclass(frozen=True)
+class RelativeErrors:
+    """Per-pair relative pose error (evo RPE over all pairs (i, i + ``delta``) of associated poses):
+    ``t[k]`` is the timestamp of the later pose of pair k, so every pose after the first ``delta`` has one; translation in cm, rotation angle in degrees."""
+
+    t: np.ndarray
+    trans_cm: np.ndarray
+    rot_deg: np.ndarray
+    delta: int
+
+
+def relative_errors(est: np.ndarray, gt: np.ndarray, delta: int = 1, max_diff: float = MAX_DIFF_S) -> RelativeErrors:
+    """RPE of ``est`` against ``gt`` over the same association and alignment as the ATE."""
+    from evo.core import metrics
+
+    ref, est_a, _ = associate_and_align(est, gt, max_diff)
+    t = np.array(ref.timestamps)
+    if len(t) <= delta:
+        empty = np.zeros(0)
+        return RelativeErrors(empty, empty, empty, delta)
+    out = []
+    for rel in (metrics.PoseRelation.translation_part, metrics.PoseRelation.rotation_angle_deg):
+        rpe = metrics.RPE(rel, delta=delta, delta_unit=metrics.Unit.frames, all_pairs=True)
+        rpe.process_data((ref, est_a))
+        out.append(np.asarray(rpe.error, dtype=np.float64))
+    return RelativeErrors(t[delta:delta + len(out[0])], out[0] * 100.0, out[1], delta)
 
 
 def ate(est: np.ndarray, gt: np.ndarray, max_diff: float = MAX_DIFF_S) -> AteResult:
