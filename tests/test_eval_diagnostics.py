@@ -145,3 +145,13 @@ def test_render_metrics_per_evaluated_frame(run_dir):
                          image.read_rgb(root / "gt_frames" / f"{i:06d}.rgb.png"))
         assert float(by[i]["psnr_db"]) == pytest.approx(exp, rel=1e-5)
     assert by[3]["depth_l1_cm"] == "" and by[3]["psnr_db"] == ""
+
+
+def test_malformed_frames_csv_is_a_note_and_leaves_no_table(run_dir):
+    evaluate_run(run_dir)
+    assert (run_dir / "per_frame.csv").is_file()
+    (run_dir / "frames.csv").write_text("frame,timestamp,state\nx,y,ok\n")
+    res = evaluate_run(run_dir)
+    assert any("diagnostics skipped" in n and "frames.csv:2" in n for n in res["notes"])
+    assert not (run_dir / "per_frame.csv").exists() and not (run_dir / "failures.csv").exists()
+    assert res["ate_rmse_cm"] is not None  # the other evaluators still ran

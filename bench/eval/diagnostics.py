@@ -82,12 +82,15 @@ def read_frames(run_dir: Path) -> list[FrameRow]:
     rows: list[FrameRow] = []
     if p.is_file():
         df = rf.read_csv(p, ("frame", "timestamp", "state"))
-        for r in df.itertuples(index=False):
-            ts = float(r.timestamp) if r.timestamp == r.timestamp else None  # NaN: skipped frame
-            gen = getattr(r, "map_generation", float("nan"))
-            upd = getattr(r, "pose_update", "")
-            rows.append(FrameRow(int(r.frame), ts, str(r.state),
-                                 int(gen) if gen == gen else None, upd if isinstance(upd, str) else ""))
+        for n, r in enumerate(df.itertuples(index=False), 2):
+            try:
+                ts = float(r.timestamp) if r.timestamp == r.timestamp else None  # NaN: skipped frame
+                gen = getattr(r, "map_generation", float("nan"))
+                upd = getattr(r, "pose_update", "")
+                rows.append(FrameRow(int(r.frame), ts, str(r.state),
+                                     int(gen) if gen == gen else None, upd if isinstance(upd, str) else ""))
+            except (TypeError, ValueError) as e:
+                raise BenchError(f"{p}:{n}: {e}") from None
         return rows
     lat = run_dir / rf.LATENCY
     if not lat.is_file():

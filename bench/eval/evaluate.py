@@ -235,6 +235,8 @@ def _diagnostics(run_dir: Path, cfg: dict, res: dict, notes: list[str]) -> None:
         run_diagnostics(run_dir, cfg, res, notes)
     except _EXPECTED as e:
         notes.append(f"diagnostics skipped: {e}")
+        for name in (rf.PER_FRAME, rf.FAILURES):  # no stale table from an earlier evaluation
+            (run_dir / name).unlink(missing_ok=True)
 
 
 def evaluate_run(run_dir: str | Path, write: bool = True, with_lpips: bool | None = None,
