@@ -143,12 +143,42 @@ class DatasetConfig:
     on_bad_frame: Literal["skip", "error"] = "skip"
 
 
+PERTURB_KINDS = ("color_noise", "depth_noise", "depth_holes", "motion_blur", "exposure", "frame_drop")
+_PERTURB_DOMAIN = {  # kind -> (low, high, unit) of ``level`` (see bench/perturb.py for each meaning)
+    "color_noise": (0.0, 255.0, "std in 8-bit units"), "depth_noise": (0.0, 1.0, "std [m] at 1 m"),
+    "depth_holes": (0.0, 1.0, "fraction of 16 px blocks"), "motion_blur": (1.0, 200.0, "kernel length [px]"),
+    "exposure": (0.0, 8.0, "std [stops]"), "frame_drop": (0.0, 1.0, "drop probability"),
+}
+
+
+@dataclass
+class PerturbConfig:
+    """One deterministic input perturbation applied by the replay (``bench/perturb.py``)."""
+
+    kind: str = "color_noise"  # one of PERTURB_KINDS
+    level: float = 0.0  # meaning and domain per kind: _PERTURB_DOMAIN
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.kind not in PERTURB_KINDS:
+            close = difflib.get_close_matches(str(self.kind), PERTURB_KINDS, n=1, cutoff=0.5)
+            hint = f"; did you mean '{close[0]}'?" if close else f" (one of {', '.join(PERTURB_KINDS)})"
+            raise ConfigError(f"config key 'replay.perturb.kind': unknown perturbation {self.kind!r}{hint}")
+        lo, hi, unit = _PERTURB_DOMAIN[self.kind]
+        if not lo <= self.level <= hi:
+            raise ConfigError(f"config key 'replay.perturb.level' for {self.kind} must be in [{lo:g}, {hi:g}] "
+                              f"({unit}), got {self.level!r}")
+        if self.seed < 0:
+            raise ConfigError(f"config key 'replay.perturb.seed' must be >= 0, got {self.seed}")
+
+
 @dataclass
 class ReplayConfig:
     rate_hz: PosFloat = 10.0
     mode: Literal["lockstep", "realtime"] = "lockstep"
     speed: PosFloat = 1.0  # realtime only: >1 plays faster than recorded, <1 slower
     blackout: list[NonNegInt] = field(default_factory=list)  # [first, end) frame indices delivered black with zero depth
+    perturb: list[PerturbConfig] = field(default_factory=list)  # applied in order to every delivered frame
 
 
 @dataclass
@@ -175,16 +205,41 @@ class OrbConfig:
 
 
 @dataclass
+class O3dConfig:
+    """Open3D tensor RGB-D odometry (``ngel/tracking/o3d_odometry.py``); metres, degrees."""
+
+    mode: Literal["frame_to_frame", "frame_to_model"] = "frame_to_frame"  # frame_to_model: TSDF voxel block grid ray-cast
+    method: Literal["auto", "hybrid", "point_to_plane", "intensity"] = "auto"  # auto = hybrid (frame_to_frame),
+    # point_to_plane (frame_to_model, as Open3D's dense SLAM; hybrid against the model's ray-cast colour
+    # measured 10.2 vs 2.0 cm ATE on 60 redkitchen frames)
+    iterations: list[PosInt] = field(default_factory=lambda: [10, 5, 3])  # per pyramid level, finest first
+    depth_max: Annotated[float, Range(0, 100, lo_open=True)] = 3.0
+    depth_diff: Annotated[float, Range(0, 1, lo_open=True)] = 0.07  # correspondence depth-outlier threshold
+    min_fitness: Fraction = 0.1  # fewer valid correspondences -> frame lost
+    max_translation_m: PosFloat = 0.3  # a larger step from the reference frame -> lost
+    max_rotation_deg: Annotated[float, Range(0, 180, lo_open=True)] = 30.0
+    voxel_size: Annotated[float, Range(0, 1, lo_open=True)] = 0.02  # frame_to_model
+    block_resolution: Annotated[int, Range(1, 64)] = 8  # frame_to_model
+    block_count: PosInt = 20000  # frame_to_model
+    trunc_voxels: PosFloat = 8.0  # frame_to_model
+
+    def __post_init__(self) -> None:
+        if not self.iterations:
+            raise ConfigError("config key 'tracker.o3d.iterations' must be a non-empty list of integers >= 1, got []")
+
+
+@dataclass
 class TrackerConfig:
-    """``kind``: a registered name (``ngel.registry.TRACKERS``: gt | drift | orb | an installed
+    """``kind``: a registered name (``ngel.registry.TRACKERS``: gt | drift | orb | o3d | an installed
     ``ngel.trackers`` entry point) or ``package.module:Class``, checked by the registry before the
     run starts. ``options``: a third-party tracker's settings, validated against its ``Config``
     dataclass when the tracker is built (docs/plugins.md)."""
 
     kind: str = "gt"
-    keyframe_every: PosInt = 10  # gt/drift: every k-th processed frame is a keyframe
+    keyframe_every: PosInt = 10  # gt/drift/o3d: every k-th processed (tracked) frame is a keyframe
     drift: DriftConfig = field(default_factory=DriftConfig)
     orb: OrbConfig = field(default_factory=OrbConfig)
+    o3d: O3dConfig = field(default_factory=O3dConfig)
     options: dict[str, Any] = field(default_factory=dict)
 
 
@@ -284,12 +339,32 @@ class MapperConfig:
 
 
 @dataclass
+class DiagnosticsConfig:
+    """Per-frame diagnostics and failure detection (``bench/eval/diagnostics.py``)."""
+
+    spike_k: float = 5.0  # > 1: an RPE (translational or rotational) above k x the run's median is a spike
+    rpe_delta: int = 1  # >= 1: RPE between tracked frames this many tracked frames apart
+    spike_min_cm: float = 0.5  # >= 0: translational RPE below this is never a spike (GT-like runs: median ~ 0)
+    spike_min_deg: float = 0.5  # >= 0: same for rotational RPE
+
+    def __post_init__(self) -> None:
+        if self.spike_min_cm < 0 or self.spike_min_deg < 0:
+            raise ConfigError("config keys 'eval.diagnostics.spike_min_cm' / 'spike_min_deg' must be >= 0, got "
+                              f"{self.spike_min_cm!r} / {self.spike_min_deg!r}")
+        if not self.spike_k > 1.0:
+            raise ConfigError(f"config key 'eval.diagnostics.spike_k' must be > 1, got {self.spike_k!r}")
+        if self.rpe_delta < 1:
+            raise ConfigError(f"config key 'eval.diagnostics.rpe_delta' must be >= 1, got {self.rpe_delta!r}")
+
+
+@dataclass
 class EvalConfig:
     n_random: NonNegInt = 100  # 0 = no random protocol
     every: NonNegInt = 5  # 0 = no every-k protocol
     seed: int = 0
     mesh_samples: PosInt = 200000
     lpips: bool = True
+    diagnostics: DiagnosticsConfig = field(default_factory=DiagnosticsConfig)
 
 
 @dataclass

@@ -177,6 +177,12 @@ def _orb(t: TrackerConfig, ctx: TrackerContext):
                         depth_scale=1.0, work_dir=ctx.work_dir, fps=ctx.fps)
 
 
+def _o3d(t: TrackerConfig, ctx: TrackerContext):
+    from ngel.tracking.o3d_odometry import O3dOdometryTracker
+
+    return O3dOdometryTracker(ctx.intrinsics, t.o3d, t.keyframe_every)
+
+
 def _none(m: MapperConfig, ctx: MapperContext):
     return None
 
@@ -196,6 +202,7 @@ def _ngel(m: MapperConfig, ctx: MapperContext):
 TRACKERS.add("gt", _gt)
 TRACKERS.add("drift", _drift)
 TRACKERS.add("orb", _orb)
+TRACKERS.add("o3d", _o3d)
 MAPPERS.add("none", _none)
 MAPPERS.add("octree", _octree)
 MAPPERS.add("ngel", _ngel)

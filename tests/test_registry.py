@@ -29,11 +29,13 @@ def test_builtins_build_by_name(tmp_path):
     from ngel.mapping.tsdf import TsdfMapper
     from ngel.tracking.drift import DriftTracker
     from ngel.tracking.gt import GTTracker
+    from ngel.tracking.o3d_odometry import O3dOdometryTracker
 
-    assert registry.TRACKERS.builtin_names() == ["gt", "drift", "orb"]
+    assert registry.TRACKERS.builtin_names() == ["gt", "drift", "orb", "o3d"]
     assert {"none", "octree", "ngel", "tsdf"} <= set(registry.MAPPERS.builtin_names())
     assert isinstance(registry.TRACKERS.build(TrackerConfig(kind="gt", keyframe_every=4), _tctx(tmp_path)), GTTracker)
     assert isinstance(registry.TRACKERS.build(TrackerConfig(kind="drift"), _tctx(tmp_path)), DriftTracker)
+    assert isinstance(registry.TRACKERS.build(TrackerConfig(kind="o3d"), _tctx(tmp_path)), O3dOdometryTracker)
     assert registry.MAPPERS.build(MapperConfig(kind="none"), MapperContext()) is None
     octree = registry.MAPPERS.build(MapperConfig(kind="octree"), MapperContext(memory_cap_bytes=123))
     assert isinstance(octree, OctreeMapper) and octree.memory_cap_bytes == 123 and octree.variant.selection == "single"

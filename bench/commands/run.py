@@ -16,7 +16,7 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, help="explicit YAML config instead of --scene")
     p.add_argument("--dataset", help="dataset kind: replica|scannet|tum|apartment|7scenes|synthetic")
     p.add_argument("--path", help="dataset folder")
-    p.add_argument("--tracker", help="registered tracker (gt, drift, orb, an installed 'ngel.trackers' entry point) "
+    p.add_argument("--tracker", help="registered tracker (gt, drift, orb, o3d, an installed 'ngel.trackers' entry point) "
                                      "or package.module:Class (docs/plugins.md)")
     p.add_argument("--mapper", help="registered mapper (none, octree, ngel, tsdf, an installed 'ngel.mappers' entry "
                                     "point) or package.module:Class")
