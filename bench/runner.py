@@ -319,7 +319,7 @@ class _Replayer:
     """Stage 5: the replay loop's callbacks (frame loading, tracking, map events, timings, checkpoints)."""
 
     def __init__(self, cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState, tracker, mapper,
-                 log: logging.Logger, resample: bool, k0: int, quiet: bool) -> None:
+                 log: logging.Logger, resample: bool, k0: int, quiet: bool, viewer: str | None = None) -> None:
         from ngel.slam import Slam
 
         self.cfg, self.rp, self.out, self.st, self.log = cfg, rp, out, st, log
@@ -331,11 +331,18 @@ class _Replayer:
         from tqdm import tqdm
 
         self.bar = tqdm(total=len(rp.plan), initial=k0, desc="replay", unit="frame", disable=quiet, leave=False)
+        self.live = None
+        if viewer == "rerun":
+            from bench.viewer import LiveViewer
+
+            self.live = LiveViewer(out, rp.seq.intrinsics)
         self.ck_every = cfg.checkpoint_every if cfg.replay.mode == "lockstep" else 0
         self.n_done, self.kf_at_ckpt = k0, len(st.kf_ids)
 
     def on_map_event(self, ev) -> None:
         st = self.st
+        if self.live is not None:
+            self.live.map_event(ev, self.mapper)
         if ev.kind == "keyframe":
             s = ev.stats
             losses = s.get("losses", [])
@@ -375,6 +382,8 @@ class _Replayer:
         st.frames[pos] = _FrameMeta(frame.timestamp, frame.gt_pose)
         st.sched[frame.index] = self.sched_of[pos]
         res = self.slam.step(frame).track
+        if self.live is not None:
+            self.live.frame(frame, res)
         now = self.rp.replay.sim.now()
         for kf in res.new_keyframes:
             st.tracked_at[kf.kf_id] = now
@@ -401,6 +410,8 @@ class _Replayer:
         finally:
             self.bar.close()
             self.st.close()
+            if self.live is not None:
+                self.log.info(f"live recording: {self.live.close()}")
         final = self.tracker.final_trajectory()
         self.tracker.close()
         return final
@@ -467,14 +478,16 @@ def _evaluate(out: Path, metrics: dict[str, Any], log: logging.Logger, t_wall0: 
     return metrics
 
 
-def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _ckpt: dict | None = None) -> RunResult:
-    """One run of ``cfg`` into the run folder ``out`` (stages above, in order). On an error the summary
+def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _ckpt: dict | None = None,
+        viewer: str | None = None) -> RunResult:
+    """One run of ``cfg`` into the run folder ``out`` (stages above, in order); ``viewer="rerun"`` also
+    logs it live to ``out/live.rrd`` (:class:`bench.viewer.LiveViewer`). On an error the summary
     record is written with status ``failed`` (no metrics) and the exception propagates; an interrupt
     (Ctrl-C, a signal) leaves the folder unfinished, to resume from its checkpoint."""
     out = Path(out)
     log = _prepare_folder(cfg, out, _ckpt, quiet)
     try:
-        return _run_stages(cfg, out, log, quiet, resample, _ckpt)
+        return _run_stages(cfg, out, log, quiet, resample, _ckpt, viewer)
     except Exception as e:
         if not rf.is_finished_run(out):
             try:
@@ -485,16 +498,17 @@ def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, _
 
 
 def _run_stages(cfg: RunConfig, out: Path, log: logging.Logger, quiet: bool, resample: bool,
-                ckpt: dict | None) -> RunResult:
+                ckpt: dict | None, viewer: str | None = None) -> RunResult:
     t_wall0 = time.perf_counter()
     _seed_everything(cfg)
     rp = _plan_replay(cfg, resample, log)
     st = _RunState(out)
     tracker, mapper, k0, t_sim0 = _build_components(cfg, rp, out, st, ckpt, log)
     _wire_mapper(cfg, mapper, out, rp.seq)
-    final = _Replayer(cfg, rp, out, st, tracker, mapper, log, resample, k0, quiet).run(k0, t_sim0)
+    final = _Replayer(cfg, rp, out, st, tracker, mapper, log, resample, k0, quiet, viewer).run(k0, t_sim0)
     _write_trajectories(out, final, st)
     metrics = _run_stats(cfg, rp, out, st, mapper, final, k0, ckpt is not None, log, quiet)
+    progress.stage("evaluate", quiet)
     metrics = _evaluate(out, metrics, log, t_wall0)
     rf.write_summary(out, metrics)  # written last: a finished run's mark
     (out / CKPT).unlink(missing_ok=True)

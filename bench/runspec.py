@@ -28,7 +28,7 @@ CHOICES = {"tracker": ("gt", "drift", "orb"), "mapper": ("none", "octree", "ngel
 _TYPES = {"start": int, "frames": int, "stride": int, "seed": int, "speed": float}
 CONFIG_OPTIONS = ("scene", "config", *FLAG_KEYS, "ablate", "set")
 # options that steer the runner, not the config (accepted and ignored here)
-RUNNER_OPTIONS = ("no_resample", "out", "quiet", "if_present", "resume")
+RUNNER_OPTIONS = ("no_resample", "out", "quiet", "if_present", "resume", "viewer")
 
 
 def _typed(name: str, v: Any) -> Any:

@@ -29,6 +29,7 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any config field, e.g. mapper.train.iters_per_keyframe=20")
     p.add_argument("--out", type=Path, help="run folder (default results/runs/<name>)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--viewer", choices=["rerun"], help="log the run live to RUN_DIR/live.rrd (and a spawned Rerun viewer when a display exists)")
     p.add_argument("--if-present", action="store_true", help="skip (exit 0 with one line) when the dataset folder is absent")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
 
@@ -52,7 +53,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             if not resolve_path(cfg.dataset.path).is_dir():
                 print(f"skipping {cfg.name}: no dataset at {cfg.dataset.path} (see datasets/README.md)")
                 return 0
-        res = run(cfg, out, quiet=args.quiet, resample=not args.no_resample)
+        res = run(cfg, out, quiet=args.quiet, resample=not args.no_resample, viewer=args.viewer)
     keys = ["ate_rmse_cm", "n_frames", "n_tracked", "n_lost", "n_keyframes", "depth_l1_cm", "psnr", "ssim",
             "lpips", "map_mb", "n_submaps", "mapping_ms_per_iter", "latency_kf_ms_p50", "latency_kf_ms_p95", "wall_s"]
     summary = {k: res.metrics[k] for k in keys if k in res.metrics}
