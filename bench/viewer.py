@@ -236,12 +236,9 @@ def _log_trajectories(r: Recorder, run: _Run, t2f: dict[float, int], K) -> np.nd
 
 
 def _log_keyframes(r: Recorder, run: _Run, cfg: dict, t2f: dict[float, int], K, max_images: int) -> None:
-    kf_rows = run.csv_rows("latency_kf.csv")
     kf_traj = run.tum("traj_kf_est.tum")
     if kf_traj is None:
         return
-    f2t = {f: t for t, f in t2f.items()}
-    ids = [int(float(r_["kf_id"])) for r_ in kf_rows or []]
     seq = None
     ds = cfg.get("dataset") or {}
     try:
@@ -251,16 +248,14 @@ def _log_keyframes(r: Recorder, run: _Run, cfg: dict, t2f: dict[float, int], K, 
 
         if ds.get("path") and resolve_path(ds["path"]).is_dir():
             seq = open_sequence(load_config(run.dir / "config.yaml").dataset)
+        elif ds.get("path"):
+            run.missing.append(f"keyframe images (dataset {ds.get('path')} not on disk; poses only)")
     except Exception as e:  # any dataset problem: poses only, say why
         run.missing.append(f"keyframe images (dataset {ds.get('path')} unreadable: {e})")
-    if seq is None and ds.get("path") and not any("keyframe images" in m for m in run.missing):
-        run.missing.append(f"keyframe images (dataset {ds.get('path')} not on disk; poses only)")
-    by_t = {round(row[0], 6): row for row in kf_traj}
-    step = max(1, len(ids) // max(1, max_images)) if ids else 1
-    for n, kid in enumerate(ids):
-        t = f2t.get(kid)
-        row = by_t.get(round(t, 6)) if t is not None else None
-        if row is None:
+    step = max(1, -(-len(kf_traj) // max(1, max_images)))
+    for n, row in enumerate(kf_traj):  # traj_kf_est.tum: final estimate of each keyframe
+        kid = t2f.get(round(row[0], 6))
+        if kid is None:
             continue
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = _quat_to_mat(row[4:8]), row[1:4]

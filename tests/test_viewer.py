@@ -1,0 +1,58 @@
+"""bench.viewer: recordings written from run folders, re-opened with the Rerun SDK."""
+import numpy as np
+import pytest
+
+pytest.importorskip("rerun", reason="rerun-sdk not installed")
+
+from bench import viewer  # noqa: E402
+from bench.cli import main  # noqa: E402
+from tests.runfolders import write_run  # noqa: E402
+
+
+def test_recording_holds_the_run(tmp_path, capsys):
+    run = write_run(tmp_path)
+    assert main(["view", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "per-sub-map meshes and anchors" in out and "keyframe images" in out  # missing things are named
+    ents = viewer.recording_entities(run / "view.rrd")
+    for e in ("world/trajectory/gt", "world/trajectory/est", "world/trajectory/online", "world/camera",
+              "world/keyframes/000000", "world/keyframes/000016", "world/mesh", "eval/render/rgb",
+              "eval/render/depth", "eval/gt/rgb", "eval/gt/depth", "eval/uncertainty", "eval/depth_error",
+              "errors/ate_cm", "errors/render_psnr_db", "stats/map_mb", "stats/track_ms", "events/loop"):
+        assert e in ents, e
+    assert not list(run.glob(".view.rrd*"))  # no temporary file left
+
+
+def test_per_frame_csv_is_preferred(tmp_path):
+    run = write_run(tmp_path, loop=False)
+    rows = ["frame,timestamp,state,is_keyframe,event,ate_cm,rpe_trans_cm,rpe_rot_deg,depth_l1_cm,psnr_db"]
+    rows += [f"{i},{i / 10:.6f},ok,{int(i % 8 == 0)},{'lost' if i == 3 else ''},{0.1 * i:.3f},0.2,,," for i in range(20)]
+    (run / "per_frame.csv").write_text("\n".join(rows) + "\n")
+    s = viewer.write_recording(run, tmp_path / "v.rrd")
+    ents = viewer.recording_entities(s.path)
+    assert {"errors/ate_cm", "errors/rpe_trans_cm", "events/frame"} <= ents
+    assert "errors/rpe_rot_deg" not in ents  # empty column: n/a, not zero
+    assert not any(m.startswith("per_frame.csv") for m in s.missing)
+    assert any(m.startswith("loop events") for m in s.missing)
+
+
+def test_missing_run_folder_is_one_line(tmp_path, capsys):
+    assert main(["view", str(tmp_path / "nope")]) == 2
+    assert "no such run folder" in capsys.readouterr().err
+
+
+def test_live_viewer_logs_frames(tmp_path):
+    from ngel.types import Frame, Intrinsics, Keyframe, TrackingState, TrackResult
+
+    K = Intrinsics(30.0, 30.0, 16.0, 12.0, 32, 24)
+    lv = viewer.LiveViewer(tmp_path, K, spawn=False)
+    for i in range(3):
+        T = np.eye(4)
+        T[0, 3] = 0.1 * i
+        f = Frame(i, i / 10, np.zeros((24, 32, 3), np.uint8), np.ones((24, 32), np.float32), K, T)
+        kfs = (Keyframe(i, f, T),) if i == 0 else ()
+        lv.frame(f, TrackResult(i, i / 10, TrackingState.OK, T, kfs))
+    path = lv.close()
+    ents = viewer.recording_entities(path)
+    assert {"world/camera", "world/trajectory/online", "world/keyframes/000000/rgb",
+            "world/keyframes/000000/depth"} <= ents
