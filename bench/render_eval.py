@@ -38,7 +38,7 @@ def select_eval_frames(positions: list[int], n_random: int, every: int, seed: in
 
 def render_and_save(cfg: RunConfig, seq, mapper, out: Path, positions: list[int],
                     final_traj: list[tuple[float, np.ndarray]], log: logging.Logger, quiet: bool) -> None:
-    from tqdm import tqdm
+    from bench import progress
 
     e = cfg.eval
     sets = select_eval_frames(positions, e.n_random, e.every, e.seed)
@@ -61,7 +61,7 @@ def render_and_save(cfg: RunConfig, seq, mapper, out: Path, positions: list[int]
     done_gt: set[int] = set()
     rendered: dict[tuple[str, int], Path] = {}
     n_total = sum(len(v) for v in sets.values()) * (1 if same else 2)
-    bar = tqdm(total=n_total, desc="render", unit="view", disable=quiet, leave=False)
+    bar = progress.bar(n_total, "render", "view", quiet)
     for proto, frames in sets.items():
         pdir = out / rf.RENDERS / proto
         rf.write_text(pdir / rf.FRAMES_TXT, "".join(f"{p}\n" for p in frames))

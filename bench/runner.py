@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import progress
 from bench import runfolder as rf
 from bench.errors import BenchError
 from bench.loaders.base import BadFrameError
@@ -328,9 +329,7 @@ class _Replayer:
                          on_map_event=self.on_map_event)
         self.sched_of = {p: s for p, s in rp.plan}
         self.blackout = _blackout(cfg, log)
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=len(rp.plan), initial=k0, desc="replay", unit="frame", disable=quiet, leave=False)
+        self.bar = progress.bar(len(rp.plan), "replay", "frame", quiet, initial=k0)
         self.live = None
         if viewer == "rerun":
             from bench.viewer import LiveViewer
@@ -455,6 +454,7 @@ def _run_stats(cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState, mapper
         if mstats.get("loop_events"):
             metrics["loop_closing"] = mstats["loop_events"]
         metrics["map_mb"] = mapper.memory_bytes() / 1e6
+        progress.stage("render", quiet)
         render_and_save(cfg, rp.seq, mapper, out, [p for p, _ in plan], final, log, quiet)
     return metrics
 
@@ -508,6 +508,7 @@ def _run_stages(cfg: RunConfig, out: Path, log: logging.Logger, quiet: bool, res
     final = _Replayer(cfg, rp, out, st, tracker, mapper, log, resample, k0, quiet, viewer).run(k0, t_sim0)
     _write_trajectories(out, final, st)
     metrics = _run_stats(cfg, rp, out, st, mapper, final, k0, ckpt is not None, log, quiet)
+    progress.stage("evaluate", quiet)
     progress.stage("evaluate", quiet)
     metrics = _evaluate(out, metrics, log, t_wall0)
     rf.write_summary(out, metrics)  # written last: a finished run's mark

@@ -292,10 +292,10 @@ def sweep(cells: list[Cell], out_dir: str | Path, jobs: int = 1, executor: str =
             todo.append(c)
     summary.write()
 
-    from tqdm import tqdm
+    from bench import progress as _progress
 
-    bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc="sweep", unit="cell",
-               disable=not progress or not cells, leave=True)
+    bar = _progress.bar(len(cells), "sweep cells", "cell", quiet=not progress or not cells,
+                        initial=len(cells) - len(todo), leave=True)
 
     def finished(r: CellResult) -> None:
         summary.add(r)

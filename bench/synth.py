@@ -415,7 +415,9 @@ def generate(out: Path, frames: int = 300, size: tuple[int, int] = (640, 480), s
         poses = trajectory(frames, loop=loop, seed=seed)
         (tmp / "results").mkdir()
         lines = []
-        for i, T in enumerate(poses):
+        from bench import progress
+
+        for i, T in enumerate(progress.iterate(poses, f"synth {out.name}", "frame")):
             rgb, depth = rend.render(K, T)
             d16 = np.clip(np.round(depth * REPLICA_DEPTH_SCALE), 0, 65535).astype(np.uint16)
             # plain writes: the whole folder is renamed into place at the end (atomic as a unit)

@@ -230,7 +230,9 @@ def build(out: Path, images: Iterator[np.ndarray], k: int = DEFAULT_K, levels: i
     """Extract ORB from ``images``, train, write ``out`` (atomic) and a ``.json`` sidecar."""
     t0 = time.perf_counter()
     per_image: list[np.ndarray] = []
-    for img in images:
+    from bench import progress
+
+    for img in progress.iterate(images, "vocab: ORB extraction", "image", quiet=not verbose):
         per_image += V.extract_orb([img], n_features=n_features)
     per_image = [d for d in per_image if len(d)]
     total = sum(len(d) for d in per_image)

@@ -183,7 +183,9 @@ def evaluate_renders(render_dir: str | Path, gt_dir: str | Path, frames: list[in
         except BenchError as e:
             notes.append(f"lpips skipped: {e}")
     missing = 0
-    for i in frames:
+    from bench import progress
+
+    for i in progress.iterate(frames, f"eval {render_dir.parent.name}/{render_dir.name}", "frame"):
         r_rgb, g_rgb = render_dir / f"{i:06d}.rgb.png", gt_dir / f"{i:06d}.rgb.png"
         r_d, g_d = render_dir / f"{i:06d}.depth.png", gt_dir / f"{i:06d}.depth.png"
         if r_rgb.is_file() and g_rgb.is_file():
