@@ -16,7 +16,7 @@ def test_quiet_and_env(monkeypatch, capsys):
 def test_bar_shows_stage_count_rate_eta(monkeypatch, capsys):
     monkeypatch.setenv("NGEL_PROGRESS", "1")
     progress.stage("render")
-    b = progress.bar(4, "replay", "frame")
+    b = progress.bar(4, "replay", "frame", leave=True)  # the final line stays
     for _ in range(4):
         b.update(1)
     b.close()
