@@ -19,6 +19,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--path", type=Path, required=True, help="dataset folder (relative to the current directory)")
     c.add_argument("--samples", type=int, default=10, help="frames read for the depth statistics (evenly spaced)")
     c.set_defaults(func=run_check)
+    f = sub.add_parser("fetch", help="download, verify (SHA-256), unpack and check a dataset",
+                       description="bench data fetch replica | tum SEQ | scannet SCENE | 7scenes SCENE | apartment")
+    f.add_argument("dataset", choices=["replica", "tum", "scannet", "7scenes", "apartment"])
+    f.add_argument("name", nargs="?", default=None, help="TUM sequence (fr1_desk), ScanNet or 7-Scenes scene")
+    f.add_argument("--url", default=None, help="mirror URL (http(s):// or file://) instead of the official source")
+    f.add_argument("--out", type=Path, default=None, help="data root (default datasets/data/)")
+    f.add_argument("--sha256", default=None, help="expected SHA-256 of the archive (overrides datasets/checksums.sha256)")
+    f.add_argument("--quiet", action="store_true", help="no progress output")
+    f.set_defaults(func=run_fetch)
 
 
 def check(kind: str | None, path: Path, samples: int = 10) -> dict:
@@ -72,4 +81,15 @@ def check(kind: str | None, path: Path, samples: int = 10) -> dict:
 
 def run_check(args: argparse.Namespace) -> int:
     print(json.dumps(check(args.dataset, args.path, args.samples), indent=2))
+    return 0
+
+
+def run_fetch(args: argparse.Namespace) -> int:
+    from bench.fetch import DEFAULT_OUT, fetch
+
+    res = fetch(args.dataset, args.name, args.out or DEFAULT_OUT, url=args.url, sha256=args.sha256, quiet=args.quiet)
+    for c in res.checks:
+        print(f"data check {c['path']}: {c['kind']}, {c['frames']} frames, {c['image_size'][0]}x{c['image_size'][1]}, "
+              f"{c['gt_poses']} GT poses, {c['n_warnings']} warnings")
+    print(f"{res.target} (sha256 {res.sha256}, {'verified' if res.verified else 'no checksum known: unverified'})")
     return 0

@@ -61,7 +61,10 @@ def open_sequence(cfg: DatasetConfig) -> ImageSequence:
 
         path = ensure_synthetic(cfg)
     if not path.is_dir():
-        raise DataError(f"{path}: no such dataset folder")
+        from bench.fetch import fetch_command
+
+        cmd = fetch_command(kind, cfg.path)
+        raise DataError(f"{path}: no such dataset folder" + (f" (get it with: {cmd}; see datasets/README.md)" if cmd else ""))
     detected = detect_kind(path)
     if not _compatible(kind, detected):
         raise DataError(f"{path}: wrong dataset kind: expected a {kind} folder but it looks like {detected} "
