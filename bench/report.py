@@ -167,10 +167,17 @@ def _failures(run_dir: Path, vals: dict) -> list[str]:
     for k, what in (("n_dropped", "frames dropped"), ("n_lost", "frames lost"), ("n_skipped", "bad frames skipped")):
         if isinstance(vals.get(k), (int, float)) and vals[k] > 0:
             out.append(f"{vals[k]} {what}")
-    for name in ("failures.txt",):  # per-frame failure list (written by the per-frame diagnostics)
-        p = run_dir / name
-        if p.is_file():
-            out += [ln.strip() for ln in p.read_text().splitlines() if ln.strip()][:20]
+    p = run_dir / "failures.csv"  # kind,frame,end_frame,value,threshold,detail (per-frame diagnostics)
+    if p.is_file():
+        import csv
+
+        with open(p, newline="") as f:
+            rows = list(csv.DictReader(f))
+        for r in rows[:20]:
+            span = f"frames {r.get('frame')}-{r.get('end_frame')}" if r.get("end_frame") else f"frame {r.get('frame')}"
+            out.append(f"{r.get('kind')} at {span}" + (f": {r['detail']}" if r.get("detail") else ""))
+        if len(rows) > 20:
+            out.append(f"... {len(rows) - 20} more in failures.csv")
     out += [str(n) for n in vals.get("notes") or [] if "skipped" in str(n) or "error" in str(n)]
     return out
 

@@ -389,6 +389,11 @@ def _log_events(r: Recorder, run: _Run, metrics: dict) -> None:
         if f is not None:
             r.at(int(f))
             r.log("events/loop_closing", rr.TextLog(json.dumps(ev, default=str), level="INFO"))
+    for f in run.csv_rows("failures.csv") or []:  # kind,frame,end_frame,value,threshold,detail
+        if f.get("frame"):
+            r.at(int(float(f["frame"])))
+            r.log("events/failure", rr.TextLog(f"{f.get('kind')}: frames {f.get('frame')}-{f.get('end_frame') or f.get('frame')}"
+                                               f" {f.get('detail') or ''}".rstrip(), level="ERROR"))
     if not events:
         run.missing.append("loop events (none in metrics.json: the run had no loop / pose-graph update)")
 

@@ -28,9 +28,10 @@ def test_per_frame_csv_is_preferred(tmp_path):
     rows = ["frame,timestamp,state,is_keyframe,event,ate_cm,rpe_trans_cm,rpe_rot_deg,depth_l1_cm,psnr_db"]
     rows += [f"{i},{i / 10:.6f},ok,{int(i % 8 == 0)},{'lost' if i == 3 else ''},{0.1 * i:.3f},0.2,,," for i in range(20)]
     (run / "per_frame.csv").write_text("\n".join(rows) + "\n")
+    (run / "failures.csv").write_text("kind,frame,end_frame,value,threshold,detail\nlost,3,3,,,tracking lost\n")
     s = viewer.write_recording(run, tmp_path / "v.rrd")
     ents = viewer.recording_entities(s.path)
-    assert {"errors/ate_cm", "errors/rpe_trans_cm", "events/frame"} <= ents
+    assert {"errors/ate_cm", "errors/rpe_trans_cm", "events/frame", "events/failure"} <= ents
     assert "errors/rpe_rot_deg" not in ents  # empty column: n/a, not zero
     assert not any(m.startswith("per_frame.csv") for m in s.missing)
     assert any(m.startswith("loop events") for m in s.missing)
