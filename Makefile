@@ -6,12 +6,17 @@ BIN := $(VENV)/bin
 CACHE ?= $(CURDIR)/.cache
 export NGEL_CACHE := $(CACHE)
 APT_PKGS := libusb-1.0-0 libgl1 libegl1 libopengl0 libsm6 libice6 libx11-6 libxext6
+# headless browser check of the HTML report (tests/test_report.py): installed for make test only, not make bench
+TEST_APT_PKGS := chromium
 BENCH := $(BIN)/bench
 
-.PHONY: setup apt venv assets bench test test-fast table-replica table-tum table-scannet table-runtime \
+.PHONY: setup apt apt-test venv assets bench test test-fast table-replica table-tum table-scannet table-runtime \
         table-ablation-ft tables perf clean
 
 setup: apt $(VENV)/.installed assets
+
+apt-test:
+	@$(MAKE) --no-print-directory apt APT_PKGS="$(TEST_APT_PKGS)"
 
 apt:
 	@missing=""; for p in $(APT_PKGS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
@@ -36,7 +41,7 @@ bench: setup
 	$(BENCH) run --scene synthetic/default --tracker gt --mapper octree --out results/bench/synthetic_default
 	$(BENCH) figure mesh results/bench/synthetic_default
 
-test: setup
+test: setup apt-test
 	$(BIN)/python -m pytest -q
 
 test-fast: setup
