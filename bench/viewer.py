@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.errors import BenchError
+from ngel.geometry import se3
 
 DEPTH_PNG_SCALE = 5000.0  # renders/*.depth.png: metres = value / 5000
 UNC_LOG10_RANGE = (-4.0, 0.0)  # eval/uncertainty colour scale: log10 sigma^2 (depth variance, m^2)
@@ -57,13 +58,6 @@ def _rr():
     except ImportError:
         raise ViewerError("rerun-sdk is not installed (pip install rerun-sdk==0.46.1, pinned in pyproject.toml)") from None
     return rr
-
-
-def _quat_to_mat(q_xyzw: np.ndarray) -> np.ndarray:
-    x, y, z, w = np.asarray(q_xyzw, np.float64) / np.linalg.norm(q_xyzw)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 def _colormap(x: np.ndarray, lo: float, hi: float, name: str = "turbo") -> np.ndarray:
@@ -228,10 +222,8 @@ def _log_trajectories(r: Recorder, run: _Run, t2f: dict[float, int], K) -> np.nd
         f = t2f.get(round(row[0], 6))
         if f is None:
             continue
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = _quat_to_mat(row[4:8]), row[1:4]
         r.at(f, row[0])
-        r.camera("world/camera", T, K)
+        r.camera("world/camera", se3.tum_to_pose(row[1:]), K)
     return aligned
 
 
@@ -257,11 +249,9 @@ def _log_keyframes(r: Recorder, run: _Run, cfg: dict, t2f: dict[float, int], K, 
         kid = t2f.get(round(row[0], 6))
         if kid is None:
             continue
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = _quat_to_mat(row[4:8]), row[1:4]
         r.at(kid, row[0])
         path = f"world/keyframes/{kid:06d}"
-        r.camera(path, T, K)
+        r.camera(path, se3.tum_to_pose(row[1:]), K)
         if seq is not None and n % step == 0:
             try:
                 fr = seq.load(kid)

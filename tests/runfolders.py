@@ -65,3 +65,12 @@ def write_run(root: Path, name: str = "run", drift: float = 0.001, loop: bool = 
         "n_keyframes": len(kfs), "loop_events": events, "map_mb": 1.7, "n_submaps": 2, "mapping_ms_per_iter": 40.0,
         "wall_s": 12.0})
     return run
+
+
+def write_diagnostics(run: Path, lost_at: int = 3, rpe: str = "0.2") -> None:
+    """per_frame.csv (ATE 0.1 cm x frame, RPE trans ``rpe``, RPE rot n/a) and failures.csv (one lost frame)."""
+    rows = ["frame,timestamp,state,is_keyframe,event,ate_cm,rpe_trans_cm,rpe_rot_deg,depth_l1_cm,psnr_db"]
+    rows += [f"{i},{i / 10:.6f},{'lost' if i == lost_at else 'ok'},{int(i % 8 == 0)},{'lost' if i == lost_at else ''},"
+             f"{0.1 * i:.3f},{rpe},,," for i in range(N)]
+    (run / "per_frame.csv").write_text("\n".join(rows) + "\n")
+    (run / "failures.csv").write_text(f"kind,frame,end_frame,value,threshold,detail\nlost,{lost_at},{lost_at},,,tracking lost\n")

@@ -5,7 +5,7 @@ import pytest
 
 from bench import browser, report
 from bench.cli import main
-from tests.runfolders import write_run
+from tests.runfolders import write_diagnostics, write_run
 
 SECTIONS = ["Trajectory", "Error over time", "Renders vs ground truth", "Uncertainty", "Memory", "Loop events",
             "Latency", "All metrics, by kind"]
@@ -90,10 +90,7 @@ def test_chromium_check_sees_console_errors(tmp_path):
 
 def test_per_frame_and_failures_drawn(tmp_path):
     run = write_run(tmp_path, loop=False)
-    rows = ["frame,timestamp,state,is_keyframe,event,ate_cm,rpe_trans_cm,rpe_rot_deg,depth_l1_cm,psnr_db"]
-    rows += [f"{i},{i / 10:.6f},{'lost' if i == 3 else 'ok'},0,,{0.1 * i:.3f},,,," for i in range(20)]
-    (run / "per_frame.csv").write_text("\n".join(rows) + "\n")
-    (run / "failures.csv").write_text("kind,frame,end_frame,value,threshold,detail\nlost,3,3,,,tracking lost\n")
+    write_diagnostics(run)
     page = report.build_report(run)
     card = page[page.index("id=headline"):page.index("</table>")]
     assert "lost at frames 3-3: tracking lost" in card

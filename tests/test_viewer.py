@@ -6,7 +6,7 @@ pytest.importorskip("rerun", reason="rerun-sdk not installed")
 
 from bench import viewer  # noqa: E402
 from bench.cli import main  # noqa: E402
-from tests.runfolders import write_run  # noqa: E402
+from tests.runfolders import write_diagnostics, write_run  # noqa: E402
 
 
 def test_recording_holds_the_run(tmp_path, capsys):
@@ -25,10 +25,7 @@ def test_recording_holds_the_run(tmp_path, capsys):
 
 def test_per_frame_csv_is_preferred(tmp_path):
     run = write_run(tmp_path, loop=False)
-    rows = ["frame,timestamp,state,is_keyframe,event,ate_cm,rpe_trans_cm,rpe_rot_deg,depth_l1_cm,psnr_db"]
-    rows += [f"{i},{i / 10:.6f},ok,{int(i % 8 == 0)},{'lost' if i == 3 else ''},{0.1 * i:.3f},0.2,,," for i in range(20)]
-    (run / "per_frame.csv").write_text("\n".join(rows) + "\n")
-    (run / "failures.csv").write_text("kind,frame,end_frame,value,threshold,detail\nlost,3,3,,,tracking lost\n")
+    write_diagnostics(run)
     s = viewer.write_recording(run, tmp_path / "v.rrd")
     ents = viewer.recording_entities(s.path)
     assert {"errors/ate_cm", "errors/rpe_trans_cm", "events/frame", "events/failure"} <= ents
