@@ -54,3 +54,29 @@ def test_live_viewer_logs_frames(tmp_path):
     ents = viewer.recording_entities(path)
     assert {"world/camera", "world/trajectory/online", "world/keyframes/000000/rgb",
             "world/keyframes/000000/depth"} <= ents
+
+
+@pytest.mark.slow
+def test_real_run_view_and_report(tmp_path):
+    """A short real run (octree mapper on GT poses, as `make bench` but 12 frames) -> view + report."""
+    import json
+
+    from bench import report
+
+    run = tmp_path / "run"
+    assert main(["run", "--scene", "synthetic/tiny", "--tracker", "gt", "--mapper", "octree", "--frames", "12",
+                 "--set", "mapper.train.iters_per_keyframe=2", "--set", "mapper.train.rays_per_iter=300",
+                 "--set", "eval.n_random=3", "--set", "eval.every=0", "--viewer", "rerun", "--out", str(run),
+                 "--quiet"]) == 0
+    live = viewer.recording_entities(run / "live.rrd")
+    assert {"world/camera", "world/keyframes/000000/rgb", "stats/map_mb"} <= live
+    s = viewer.write_recording(run)
+    ents = viewer.recording_entities(s.path)
+    assert {"world/trajectory/gt", "world/trajectory/est", "world/keyframes/000000/rgb",
+            "eval/render/rgb", "eval/gt/rgb", "eval/uncertainty", "errors/ate_cm", "stats/map_mb"} <= ents
+    # 2 iterations per keyframe may leave no surface to mesh: then the viewer says so
+    assert ("world/mesh" in ents) == (run / "mesh.ply").is_file() != any(x.startswith("mesh.ply") for x in s.missing)
+    m = json.loads((run / "metrics.json").read_text())
+    page = report.build_report(run)
+    card = page[page.index("id=headline"):page.index("</table>")]
+    assert f"{m['psnr']:.2f}" in card and f"{m['depth_l1_cm']:.2f}" in card and f"{m['map_mb']:.2f}" in card
