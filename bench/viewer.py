@@ -186,9 +186,13 @@ class Recorder:
         rr = self.rr
         if rgb is not None:
             self.log(f"{path}/rgb", rr.Image(np.ascontiguousarray(rgb)).compress(jpeg_quality=85))
-        if depth_m is not None:
+        if depth_m is not None:  # 16-bit PNG in millimetres (lossless at 1 mm; ~4x smaller than raw)
+            import cv2
+
             mm = np.clip(np.round(np.nan_to_num(depth_m) * 1000.0), 0, 65535).astype(np.uint16)
-            self.log(f"{path}/depth", rr.DepthImage(mm, meter=1000.0))
+            ok, buf = cv2.imencode(".png", mm)
+            self.log(f"{path}/depth", rr.EncodedDepthImage(buf.tobytes(), media_type="image/png", meter=1000.0)
+                     if ok else rr.DepthImage(mm, meter=1000.0))
 
     def close(self) -> Path:
         """Flush, close and move the recording into place (so a crash leaves no half file)."""
