@@ -48,9 +48,9 @@ SEVEN_SCENES = "http://download.microsoft.com/download/2/8/5/28564B23-0828-408F-
 SEVEN_SCENES_NAMES = ("chess", "fire", "heads", "office", "pumpkin", "redkitchen", "stairs")
 SCANNET_LICENCE = (
     "ScanNet needs its terms of use signed first: fill in the form linked from the ScanNet repository's "
-    "README (ScanNet/ScanNet on GitHub), run the download-scannet.py script you receive for SCENE, export "
-    "its frames (color/, depth/, pose/, intrinsic/ as in NICE-SLAM's scans/<scene>/frames layout) into a "
-    "zip or tar archive, then: bench data fetch scannet SCENE --url file:///path/to/archive")
+    "README (ScanNet/ScanNet on GitHub), run the download-scannet.py script you then receive with --id SCENE "
+    "(it writes scans/SCENE/SCENE.sens), then: bench data fetch scannet SCENE --url file:///path/to/SCENE.sens "
+    "(or a zip/tar of an exported SCENE/frames/ folder)")
 
 
 class FetchError(BenchError):
@@ -277,7 +277,9 @@ def fetch(dataset: str, name: str | None = None, out: Path = DEFAULT_OUT, url: s
     link = url or src.url
     if link is None:
         raise FetchError(SCANNET_LICENCE.replace("SCENE", name or "SCENE"))
-    arch = out / ".downloads" / src.archive
+    from urllib.parse import urlparse
+
+    arch = out / ".downloads" / (Path(urlparse(link).path).name or src.archive)
     progress.stage(f"download {link}", quiet)
     if not arch.is_file():
         if link.startswith("file://") or "://" not in link:
@@ -287,7 +289,7 @@ def fetch(dataset: str, name: str | None = None, out: Path = DEFAULT_OUT, url: s
             arch = local
         else:
             download(link, arch, quiet=quiet)
-    expected = sha256.lower() if sha256 else known_checksums(checksums).get(src.archive)
+    expected = sha256.lower() if sha256 else known_checksums(checksums).get(arch.name)
     progress.stage("verify sha256", quiet)
     digest = sha256_file(arch)
     if expected is not None and digest != expected:
@@ -296,13 +298,23 @@ def fetch(dataset: str, name: str | None = None, out: Path = DEFAULT_OUT, url: s
         raise FetchError(f"{arch}: SHA-256 mismatch (got {digest}, expected {expected}); the archive was deleted, "
                          f"run again to download it afresh")
     if expected is None:
-        log(f"no checksum known for {src.archive} in {checksums.name}: sha256 {digest} (unverified; pass "
+        log(f"no checksum known for {arch.name} in {checksums.name}: sha256 {digest} (unverified; pass "
             f"--sha256 to verify, or record it in {checksums})")
     progress.stage(f"unpack into {target}", quiet)
     out.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".fetch-", dir=out))
     try:
-        unpack(arch, tmp)
+        if arch.suffix == ".sens":  # ScanNet's own per-scene file: export its frames
+            from bench.scannet_sens import export_sens
+
+            if src.kind != "scannet":
+                raise FetchError(f"{arch}: a ScanNet .sens file given for {src.kind}")
+            try:
+                export_sens(arch, tmp / src.root)
+            except BenchError as e:
+                raise FetchError(str(e)) from None
+        else:
+            unpack(arch, tmp)
         root = tmp / src.root
         if not root.is_dir():
             tops = sorted(p.name for p in tmp.iterdir())

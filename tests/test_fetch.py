@@ -244,3 +244,40 @@ def test_run_on_missing_dataset_names_the_fetch_command(tmp_path, capsys):
     assert fetch_command("tum", "datasets/data/TUM_RGBD/rgbd_dataset_freiburg1_desk") == "bench data fetch tum freiburg1_desk"
     assert fetch_command("scannet", "datasets/data/scannet/scans/scene0059_00") == "bench data fetch scannet scene0059_00"
     assert fetch_command("7scenes", "../shared/data/7scenes-redkitchen") == "bench data fetch 7scenes redkitchen"
+
+
+def test_scannet_sens_file_is_exported(tmp_path):
+    """The file ScanNet's download script gives (scene.sens) -> frames/ layout -> data check."""
+    import cv2
+    import numpy as np
+
+    from bench.loaders import open_sequence
+    from bench.scannet_sens import write_sens
+    from ngel.config import DatasetConfig
+
+    src = fixtures.write_scannet(tmp_path / "fx", frames=3)
+    frames = src.path / "frames"
+    colors = [(frames / "color" / f"{i}.jpg").read_bytes() for i in range(3)]
+    depths = [cv2.imread(str(frames / "depth" / f"{i}.png"), cv2.IMREAD_UNCHANGED) for i in range(3)]
+    poses = [np.loadtxt(frames / "pose" / f"{i}.txt") for i in range(3)]
+    sens = write_sens(tmp_path / "scene0000_00.sens", colors, depths, poses, np.eye(4), np.eye(4), (1296, 968))
+    out = tmp_path / "data"
+    res = fetch.fetch("scannet", "scene0000_00", out, url=sens.as_uri(), quiet=True, checksums=tmp_path / "none")
+    seq = res.sequences[0]
+    assert seq == out / "scannet/scans/scene0000_00" and res.checks[0]["frames"] == 3
+    assert res.checks[0]["gt_poses"] == 2  # fixture frame 1 has ScanNet's -inf "no pose"
+    a = open_sequence(DatasetConfig(kind="scannet", path=str(seq)))
+    b = open_sequence(DatasetConfig(kind="scannet", path=str(src.path)))
+    for i in (0, 2):
+        fa, fb = a.load(i), b.load(i)
+        assert np.array_equal(fa.depth, fb.depth) and np.array_equal(fa.rgb, fb.rgb)
+        assert np.allclose(fa.gt_pose, fb.gt_pose, atol=1e-6)  # float32 in .sens
+    assert sens.is_file()  # the user's file is never deleted
+    bad = tmp_path / "bad" / "scene0000_00.sens"
+    bad.parent.mkdir()
+    bad.write_bytes(sens.read_bytes()[:-100])
+    with pytest.raises(fetch.FetchError, match="truncated .sens"):
+        fetch.fetch("scannet", "scene0000_00", tmp_path / "data2", url=bad.as_uri(), quiet=True,
+                    checksums=tmp_path / "none")
+    assert not (tmp_path / "data2/scannet").exists()
+    _no_leftovers(tmp_path / "data2")
