@@ -118,7 +118,7 @@ def fetch_command(kind: str, path: str | Path) -> str | None:
         if kind == "apartment":
             return "bench data fetch apartment"
         if kind == "tum" and parts[-1].startswith("rgbd_dataset_freiburg"):
-            return f"bench data fetch tum {parts[-1].removeprefix('rgbd_dataset_')}"
+            return f"bench data fetch tum fr{parts[-1].removeprefix('rgbd_dataset_freiburg')}"
         if kind == "scannet" and parts[-1].startswith("scene"):
             return f"bench data fetch scannet {parts[-1]}"
         if kind == "7scenes":

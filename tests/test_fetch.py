@@ -241,7 +241,7 @@ def test_run_on_missing_dataset_names_the_fetch_command(tmp_path, capsys):
     assert rc == 2 and "bench data fetch replica" in err
     from bench.fetch import fetch_command
 
-    assert fetch_command("tum", "datasets/data/TUM_RGBD/rgbd_dataset_freiburg1_desk") == "bench data fetch tum freiburg1_desk"
+    assert fetch_command("tum", "datasets/data/TUM_RGBD/rgbd_dataset_freiburg1_desk") == "bench data fetch tum fr1_desk"
     assert fetch_command("scannet", "datasets/data/scannet/scans/scene0059_00") == "bench data fetch scannet scene0059_00"
     assert fetch_command("7scenes", "../shared/data/7scenes-redkitchen") == "bench data fetch 7scenes redkitchen"
 

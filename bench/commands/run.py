@@ -51,7 +51,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             from bench.runner import resolve_path
 
             if not resolve_path(cfg.dataset.path).is_dir():
-                print(f"skipping {cfg.name}: no dataset at {cfg.dataset.path} (see datasets/README.md)")
+                from bench.fetch import fetch_command
+
+                cmd = fetch_command(cfg.dataset.kind, cfg.dataset.path)
+                print(f"skipping {cfg.name}: no dataset at {cfg.dataset.path} "
+                      f"({'get it with: ' + cmd if cmd else 'see datasets/README.md'})")
                 return 0
         res = run(cfg, out, quiet=args.quiet, resample=not args.no_resample, viewer=args.viewer)
     keys = ["ate_rmse_cm", "n_frames", "n_tracked", "n_lost", "n_keyframes", "depth_l1_cm", "psnr", "ssim",
