@@ -138,13 +138,32 @@ class _Run:
         return {round(float(t), 6): f for t, f in zip(ts, ok)}
 
 
-def _intrinsics(cfg: dict) -> tuple[np.ndarray, int, int] | None:
-    k = (cfg.get("dataset") or {}).get("intrinsics") or {}
+def _intrinsics(cfg: dict, seq) -> tuple[np.ndarray, int, int] | None:
+    """(K, width, height): the dataset's when it is on disk, else ``config.yaml``'s explicit
+    ``dataset.intrinsics`` (fx > 0), else None (cameras without a frustum)."""
+    if seq is not None:
+        K = seq.intrinsics
+        return K.K, K.width, K.height
+    from bench.eval.evaluate import _intrinsics as config_intrinsics
+
+    return config_intrinsics(cfg)
+
+
+def _open_dataset(run: _Run, cfg: dict):
+    """The run's sequence when its dataset folder is on disk (keyframe images, intrinsics), else None."""
+    ds = cfg.get("dataset") or {}
     try:
-        K = np.array([[k["fx"], 0, k["cx"]], [0, k["fy"], k["cy"]], [0, 0, 1]], np.float64)
-        return K, int(k["width"]), int(k["height"])
-    except (KeyError, TypeError):
-        return None
+        from bench.loaders import open_sequence
+        from bench.runner import resolve_path
+        from ngel.config import load_config
+
+        if ds.get("path") and resolve_path(ds["path"]).is_dir():
+            return open_sequence(load_config(run.dir / "config.yaml").dataset)
+        if ds.get("path"):
+            run.missing.append(f"keyframe images (dataset {ds.get('path')} not on disk; poses only)")
+    except Exception as e:  # any dataset problem: poses only, say why
+        run.missing.append(f"keyframe images (dataset {ds.get('path')} unreadable: {e})")
+    return None
 
 
 # ----------------------------------------------------------------------------- recording
@@ -231,23 +250,10 @@ def _log_trajectories(r: Recorder, run: _Run, t2f: dict[float, int], K) -> np.nd
     return aligned
 
 
-def _log_keyframes(r: Recorder, run: _Run, cfg: dict, t2f: dict[float, int], K, max_images: int) -> None:
+def _log_keyframes(r: Recorder, run: _Run, seq, t2f: dict[float, int], K, max_images: int) -> None:
     kf_traj = run.tum("traj_kf_est.tum")
     if kf_traj is None:
         return
-    seq = None
-    ds = cfg.get("dataset") or {}
-    try:
-        from bench.loaders import open_sequence
-        from bench.runner import resolve_path
-        from ngel.config import load_config
-
-        if ds.get("path") and resolve_path(ds["path"]).is_dir():
-            seq = open_sequence(load_config(run.dir / "config.yaml").dataset)
-        elif ds.get("path"):
-            run.missing.append(f"keyframe images (dataset {ds.get('path')} not on disk; poses only)")
-    except Exception as e:  # any dataset problem: poses only, say why
-        run.missing.append(f"keyframe images (dataset {ds.get('path')} unreadable: {e})")
     step = max(1, -(-len(kf_traj) // max(1, max_images)))
     for n, row in enumerate(kf_traj):  # traj_kf_est.tum: final estimate of each keyframe
         kid = t2f.get(round(row[0], 6))
@@ -402,7 +408,8 @@ def write_recording(run_dir: str | Path, out: str | Path | None = None, max_keyf
     if not metrics:
         run.missing.append("metrics.json (run not finished: loop events and counts absent)")
     cfg = run.config()
-    K = _intrinsics(cfg)
+    seq = _open_dataset(run, cfg)
+    K = _intrinsics(cfg, seq)
     t2f = run.frame_of_time()
     f2t = {f: t for t, f in t2f.items()}
     r = Recorder(Path(out) if out else run_dir / "view.rrd", app="ngel-slam")
@@ -412,7 +419,7 @@ def write_recording(run_dir: str | Path, out: str | Path | None = None, max_keyf
                                        f"{(cfg.get('mapper') or {}).get('kind')}, dataset {(cfg.get('dataset') or {}).get('path')}"),
               static=True)
         aligned = _log_trajectories(r, run, t2f, K)
-        _log_keyframes(r, run, cfg, t2f, K, max_keyframe_images)
+        _log_keyframes(r, run, seq, t2f, K, max_keyframe_images)
         _log_mesh(r, run)
         _log_renders(r, run, f2t)
         _log_series(r, run, aligned, t2f)
