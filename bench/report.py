@@ -358,7 +358,36 @@ def _uncertainty(run_dir: Path) -> str | None:
     with tempfile.TemporaryDirectory() as td:
         res = figures.uncertainty_figure(run_dir, Path(td) / "u.png")
         b64 = base64.b64encode(res.path.read_bytes()).decode("ascii")
-    return _img_tag(b64, "uncertainty") + "<pre>" + html.escape("\n".join(res.lines)) + "</pre>"
+    return (_uncertainty_images(run_dir) or "") + _img_tag(b64, "uncertainty") + "<pre>" + \
+        html.escape("\n".join(res.lines)) + "</pre>"
+
+
+def _uncertainty_images(run_dir: Path, n: int = 3) -> str | None:
+    """Rendered sigma^2 (log10, one scale for all) next to |depth error| for n evaluation frames."""
+    import matplotlib.pyplot as plt
+
+    from bench.eval import image
+
+    d, label = _render_dir(run_dir)
+    gt_dir = run_dir / "renders" / "gt_frames"
+    pick = [i for i in _picks(d, gt_dir, n) if (d / f"{i:06d}.unc.npy").is_file()]
+    if not pick:
+        return None
+    fig, axes = plt.subplots(1, 2 * len(pick), figsize=(5.2 * len(pick), 2.2), squeeze=False)
+    for k, i in enumerate(pick):
+        u = np.log10(np.maximum(np.load(d / f"{i:06d}.unc.npy"), 1e-12))
+        a, b = axes[0, 2 * k], axes[0, 2 * k + 1]
+        im = a.imshow(u, cmap="magma", vmin=-4, vmax=0)
+        a.set_title(f"{i}: log10 σ² (-4..0)", fontsize=8)
+        gd, rd = gt_dir / f"{i:06d}.depth.png", d / f"{i:06d}.depth.png"
+        if gd.is_file() and rd.is_file():
+            G, R = image.read_depth(gd), image.read_depth(rd)
+            b.imshow(np.where(G > 0, np.abs(R - G) * 100, np.nan), cmap="magma", vmin=0, vmax=10)
+            b.set_title("|depth error| [cm] (0-10)", fontsize=8)
+        a.axis("off"); b.axis("off")
+    fig.colorbar(im, ax=axes[0, 0], fraction=0.04)
+    fig.suptitle(f"renders/{label}", fontsize=9)
+    return _img_tag(_png_b64(fig), "uncertainty images")
 
 
 def _loops(run_dir: Path, vals: dict) -> str | None:

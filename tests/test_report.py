@@ -27,6 +27,8 @@ def test_headline_card_first_then_sections_in_order(runs):
     assert body.index('id=headline') < body.index("<h2>")  # the card comes before any section
     pos = [body.index(f"<h2>{s}</h2>") for s in SECTIONS]
     assert pos == sorted(pos)
+    for alt in ("trajectory", "error over time", "renders every5/est", "uncertainty images", "uncertainty", "memory"):
+        assert f'alt="{alt}"' in body, alt
     card = body[body.index("id=headline"):body.index("</table>")]
     for label in ("Depth L1 [cm]", "PSNR [dB]", "SSIM", "ATE RMSE [cm]", "Map [MB]", "tracking p50 / p95 [ms]",
                   "frames", "failures", "method and config"):
