@@ -5,8 +5,9 @@ World frame: the run's (camera-to-world poses, metres, OpenCV camera axes: x rig
 forward; logged as ``RDF``). Timelines: ``frame`` (sequence position of the replayed frame) and
 ``time`` (dataset timestamp, seconds). Entities written from a finished run folder:
 
-- ``world/trajectory/{gt,est,online}``: ground truth, final estimate (SE(3)-aligned to the ground
-  truth the way ATE is computed), pose as estimated when each frame was tracked (unaligned);
+- ``world/trajectory/{gt,est,online}``: ground truth (mapped into the map's world by
+  ``gt_to_est.json``, the first frame's rigid transform), the tracker's final estimate and the pose
+  as estimated when each frame was tracked; mesh, cameras and keyframes share that world frame;
 - ``world/camera``: the estimated camera per frame (pinhole with the run's intrinsics);
 - ``world/keyframes/<id>``: each keyframe's pose (and its image and depth when the dataset named
   in ``config.yaml`` is on disk, or the evaluation frames hold that frame);
@@ -221,33 +222,52 @@ class Recorder:
         return self.path
 
 
-def _log_trajectories(r: Recorder, run: _Run, t2f: dict[float, int], K) -> np.ndarray | None:
+def _gt_to_map(run: _Run, gt: np.ndarray, est: np.ndarray | None) -> np.ndarray:
+    """4x4 taking reference poses into the map's world: ``gt_to_est.json`` when the render step wrote
+    it, else the same rule computed here (T = T_est(f0) T_gt(f0)^-1 at the first frame with both
+    poses), else identity."""
+    from bench.eval.evaluate import read_gt_to_est
+
+    T = read_gt_to_est(run.dir)
+    if T is not None:
+        return T
+    if est is not None:
+        by_t = {round(row[0], 6): row for row in est}
+        for row in gt:
+            e = by_t.get(round(row[0], 6))
+            if e is not None:
+                return se3.tum_to_pose(e[1:]) @ se3.inv(se3.tum_to_pose(row[1:]))
+    return np.eye(4)
+
+
+def _log_trajectories(r: Recorder, run: _Run, t2f: dict[float, int], K):
+    """Everything in the map's world (the estimate's frame): the estimate and online poses as
+    written, the reference mapped by :func:`_gt_to_map`. Returns the ATE alignment (per-pose errors)."""
     rr = r.rr
     gt, est, online = run.tum("traj_gt.tum"), run.tum("traj_est.tum"), run.tum("traj_online.tum")
     if gt is not None:
-        r.log("world/trajectory/gt", rr.LineStrips3D([gt[:, 1:4]], colors=[[40, 180, 60]], radii=0.005), static=True)
+        A = _gt_to_map(run, gt, est)
+        pts = gt[:, 1:4] @ A[:3, :3].T + A[:3, 3]
+        r.log("world/trajectory/gt", rr.LineStrips3D([pts], colors=[[40, 180, 60]], radii=0.005), static=True)
+    else:
+        run.missing.append("traj_gt.tum poses (no ground truth)")
     if online is not None:
         r.log("world/trajectory/online", rr.LineStrips3D([online[:, 1:4]], colors=[[160, 160, 160]], radii=0.003),
               static=True)
     if est is None:
         return None
-    aligned = None
-    if gt is not None:
-        from bench.eval.trajectory import align_and_errors
-
-        al = align_and_errors(est, gt)
-        aligned = al
-        r.log("world/trajectory/est", rr.LineStrips3D([al.est_xyz], colors=[[220, 60, 40]], radii=0.005), static=True)
-    else:
-        r.log("world/trajectory/est", rr.LineStrips3D([est[:, 1:4]], colors=[[220, 60, 40]], radii=0.005), static=True)
-        run.missing.append("traj_gt.tum poses (no ground truth: estimate shown unaligned)")
-    for row in est:  # the camera at its final (unaligned) estimate, in the map's world frame
+    r.log("world/trajectory/est", rr.LineStrips3D([est[:, 1:4]], colors=[[220, 60, 40]], radii=0.005), static=True)
+    for row in est:  # the camera at its final estimate
         f = t2f.get(round(row[0], 6))
         if f is None:
             continue
         r.at(f, row[0])
         r.camera("world/camera", se3.tum_to_pose(row[1:]), K)
-    return aligned
+    if gt is None:
+        return None
+    from bench.eval.trajectory import align_and_errors
+
+    return align_and_errors(est, gt)
 
 
 def _log_keyframes(r: Recorder, run: _Run, seq, t2f: dict[float, int], K, max_images: int) -> None:

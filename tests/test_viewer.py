@@ -80,3 +80,18 @@ def test_real_run_view_and_report(tmp_path):
     page = report.build_report(run)
     card = page[page.index("id=headline"):page.index("</table>")]
     assert f"{m['psnr']:.2f}" in card and f"{m['depth_l1_cm']:.2f}" in card and f"{m['map_mb']:.2f}" in card
+
+
+def test_ground_truth_is_drawn_in_the_map_world(tmp_path):
+    from bench import io
+    from bench.eval.trajectory import read_tum
+    from ngel.geometry import se3
+
+    run = write_run(tmp_path, drift=0.01)
+    gt, est = read_tum(run / "traj_gt.tum"), read_tum(run / "traj_est.tum")
+    A = viewer._gt_to_map(viewer._Run(run), gt, est)  # no gt_to_est.json: anchored at the first frame
+    assert np.allclose(A @ se3.tum_to_pose(gt[0, 1:]), se3.tum_to_pose(est[0, 1:]), atol=1e-6)
+    B = np.eye(4)
+    B[:3, 3] = [1.0, 2.0, 3.0]
+    io.write_json(run / "gt_to_est.json", {"T": B.tolist()})  # the render step's transform wins
+    assert np.allclose(viewer._gt_to_map(viewer._Run(run), gt, est), B)
