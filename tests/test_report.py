@@ -20,9 +20,14 @@ def runs(tmp_path_factory):
     return a, b, evaluate_run(a), evaluate_run(b)
 
 
-def test_headline_card_first_then_sections_in_order(runs):
-    a, _, ev, _ = runs
-    page = report.build_report(a)
+@pytest.fixture(scope="module")
+def page_a(runs):
+    return report.build_report(runs[0])
+
+
+def test_headline_card_first_then_sections_in_order(runs, page_a):
+    ev = runs[2]
+    page = page_a
     body = page[page.index("<body>"):]
     assert body.index('id=headline') < body.index("<h2>")  # the card comes before any section
     pos = [body.index(f"<h2>{s}</h2>") for s in SECTIONS]
@@ -53,8 +58,8 @@ def test_side_by_side(runs, tmp_path):
     assert page.count("<div class=cols>") >= 5
 
 
-def test_self_contained(runs):
-    page = report.build_report(runs[0])
+def test_self_contained(page_a):
+    page = page_a
     refs = re.findall(r"""(?:src|href)\s*=\s*["']?([^"' >]+)""", page)
     assert refs and all(r.startswith("data:image/png;base64,") for r in refs)
     assert "http://" not in page and "https://" not in page and "<script" not in page
