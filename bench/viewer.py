@@ -155,7 +155,7 @@ def _open_dataset(run: _Run, cfg: dict):
     ds = cfg.get("dataset") or {}
     try:
         from bench.loaders import open_sequence
-        from bench.runner import resolve_path
+        from bench.loaders.common import resolve_path
         from ngel.config import load_config
 
         if ds.get("path") and resolve_path(ds["path"]).is_dir():

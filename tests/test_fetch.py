@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from bench import fetch
+from bench import fetch, sources
 from bench.cli import main
 from bench.loaders import fixtures
 
@@ -144,7 +144,7 @@ def test_good_archive_unpacks_into_loader_layout(kind, archives, server, tmp_pat
         assert (out / "Replica" / "room0_mesh.ply").is_file()
     if kind == "7scenes":
         assert not (out / "7scenes/redkitchen/seq-01.zip").exists()
-    from bench.commands.data import check
+    from bench.loaders.check import check
 
     assert check(kind, expect)["frames"] == res.checks[res.sequences.index(expect)]["frames"]
     assert not (out / ".downloads" / name).exists() and not (out / ".downloads" / f"{name}.part").exists()
@@ -224,14 +224,14 @@ def test_scannet_names_the_licence_step(tmp_path, capsys):
 
 
 def test_official_sources_and_checksum_file():
-    assert fetch.source("tum", "fr1_desk").url.endswith("/freiburg1/rgbd_dataset_freiburg1_desk.tgz")
-    assert fetch.source("tum", "rgbd_dataset_freiburg3_long_office_household").target == \
+    assert sources.source("tum", "fr1_desk").url.endswith("/freiburg1/rgbd_dataset_freiburg1_desk.tgz")
+    assert sources.source("tum", "rgbd_dataset_freiburg3_long_office_household").target == \
         "TUM_RGBD/rgbd_dataset_freiburg3_long_office_household"
-    assert fetch.source("7scenes", "redkitchen").url.endswith("/redkitchen.zip")
+    assert sources.source("7scenes", "redkitchen").url.endswith("/redkitchen.zip")
     sums = fetch.known_checksums()
     assert "Replica.zip" in sums and sums["Replica.zip"] is None  # recorded honestly as unknown
-    with pytest.raises(fetch.FetchError):
-        fetch.source("7scenes", "kitchen")
+    with pytest.raises(sources.FetchError):
+        sources.source("7scenes", "kitchen")
 
 
 def test_run_on_missing_dataset_names_the_fetch_command(tmp_path, capsys):
@@ -239,7 +239,7 @@ def test_run_on_missing_dataset_names_the_fetch_command(tmp_path, capsys):
                "--out", str(tmp_path / "run"), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and "bench data fetch replica" in err
-    from bench.fetch import fetch_command
+    from bench.sources import fetch_command
 
     assert fetch_command("tum", "datasets/data/TUM_RGBD/rgbd_dataset_freiburg1_desk") == "bench data fetch tum fr1_desk"
     assert fetch_command("scannet", "datasets/data/scannet/scans/scene0059_00") == "bench data fetch scannet scene0059_00"

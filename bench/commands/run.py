@@ -51,7 +51,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             from bench.runner import resolve_path
 
             if not resolve_path(cfg.dataset.path).is_dir():
-                from bench.fetch import fetch_command
+                from bench.sources import fetch_command
 
                 cmd = fetch_command(cfg.dataset.kind, cfg.dataset.path)
                 print(f"skipping {cfg.name}: no dataset at {cfg.dataset.path} "

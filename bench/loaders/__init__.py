@@ -61,7 +61,7 @@ def open_sequence(cfg: DatasetConfig) -> ImageSequence:
 
         path = ensure_synthetic(cfg)
     if not path.is_dir():
-        from bench.fetch import fetch_command
+        from bench.sources import fetch_command
 
         cmd = fetch_command(kind, cfg.path)
         raise DataError(f"{path}: no such dataset folder" + (f" (get it with: {cmd}; see datasets/README.md)" if cmd else ""))

@@ -1,0 +1,57 @@
+"""``bench data check``'s library: parse a dataset folder and summarise it (also run by ``bench data fetch``)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+MAX_WARNINGS = 20
+
+
+def check(kind: str | None, path: Path, samples: int = 10) -> dict:
+    """Summary dict of the sequence at ``path`` (see ``bench data check``). Raises DataError."""
+    from bench.loaders import DataError, detect_kind, open_sequence
+    from bench.loaders.base import BadFrameError
+    from ngel.config import DatasetConfig
+
+    path = path.expanduser().absolute()
+    if kind is None:
+        kind = detect_kind(path)
+        if kind is None:
+            raise DataError(f"{path}: not a folder of any known dataset layout; pass --dataset")
+    seq = open_sequence(DatasetConfig(kind=kind, path=str(path)))
+    n = len(seq)
+    picks = sorted(set(np.linspace(0, n - 1, min(samples, n)).round().astype(int).tolist()))
+    lo, hi, fracs, bad = np.inf, -np.inf, [], []
+    for i in picks:
+        try:
+            f = seq.load(i)
+        except BadFrameError as e:
+            bad.append(str(e))
+            continue
+        v = f.depth[f.depth > 0]
+        fracs.append(v.size / f.depth.size)
+        if v.size:
+            lo, hi = min(lo, float(v.min())), max(hi, float(v.max()))
+    K = seq.intrinsics
+    warnings = list(getattr(seq, "warnings", []))
+    mesh = seq.gt_mesh()
+    return {
+        "kind": seq.kind,
+        "path": str(seq.path),
+        "frames": n,
+        "image_size": [K.width, K.height],
+        "intrinsics": {"fx": K.fx, "fy": K.fy, "cx": K.cx, "cy": K.cy, "width": K.width, "height": K.height},
+        "raw_distortion": list(getattr(seq, "raw_intrinsics", K).distortion),
+        "depth_scale": getattr(seq, "depth_scale", None),
+        "sampled_frames": picks,
+        "depth_min_m": round(lo, 4) if fracs and np.isfinite(lo) else None,
+        "depth_max_m": round(hi, 4) if fracs and np.isfinite(hi) else None,
+        "depth_valid_fraction": round(float(np.mean(fracs)), 4) if fracs else None,
+        "gt_poses": int(getattr(seq, "gt_count", lambda: sum(seq.load(i).gt_pose is not None for i in range(n)))()),
+        "gt_mesh": str(mesh) if mesh else None,
+        "time_span_s": round(seq.timestamp(n - 1) - seq.timestamp(0), 4),
+        "bad_sampled_frames": bad,
+        "n_warnings": len(warnings),
+        "warnings": warnings[:MAX_WARNINGS],
+    }
