@@ -281,3 +281,13 @@ def test_scannet_sens_file_is_exported(tmp_path):
                     checksums=tmp_path / "none")
     assert not (tmp_path / "data2/scannet").exists()
     _no_leftovers(tmp_path / "data2")
+
+
+def test_cli_good_fetch_prints_check_and_next_step(archives, server, tmp_path, capsys):
+    name, _, data = archives["apartment"]
+    out = tmp_path / "data"
+    assert main(["data", "fetch", "apartment", "--url", f"{server.url}/ok/{name}", "--out", str(out), "--quiet",
+                 "--sha256", hashlib.sha256(data).hexdigest()]) == 0
+    o = capsys.readouterr().out
+    assert f"data check {out / 'Apartment'}: apartment, 2 frames" in o and "verified" in o
+    assert f"bench run --dataset apartment --path {out / 'Apartment'}" in o

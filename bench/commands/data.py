@@ -41,4 +41,6 @@ def run_fetch(args: argparse.Namespace) -> int:
         print(f"data check {c['path']}: {c['kind']}, {c['frames']} frames, {c['image_size'][0]}x{c['image_size'][1]}, "
               f"{c['gt_poses']} GT poses, {c['n_warnings']} warnings")
     print(f"{res.target} (sha256 {res.sha256}, {'verified' if res.verified else 'no checksum known: unverified'})")
+    print(f"run it: bench run --dataset {res.checks[0]['kind']} --path {res.sequences[0]} (or --scene with the "
+          f"matching configs/ file)")
     return 0
