@@ -162,6 +162,13 @@ def _method(cfg: dict, vals: dict) -> str:
     return "<br>".join(parts)
 
 
+def _config_text(run_dir: Path) -> str:
+    p = run_dir / "config.yaml"
+    if not p.is_file():
+        return "<br><span class=fail>no config.yaml</span>"
+    return f"<details><summary>config.yaml</summary><pre class=cfg>{html.escape(p.read_text())}</pre></details>"
+
+
 def _failures(run_dir: Path, vals: dict) -> list[str]:
     out = []
     for k, what in (("n_dropped", "frames dropped"), ("n_lost", "frames lost"), ("n_skipped", "bad frames skipped")):
@@ -186,7 +193,8 @@ def _headline(runs: list[tuple[Path, dict, dict]]) -> str:
     th = "".join(f"<th>{html.escape(r.name)}<br><span class=sub>{html.escape(str(cfg.get('name') or ''))}</span></th>"
                  for r, cfg, _ in runs)
     rows = [f"<tr><th class=rowh>run</th>{th}</tr>",
-            "<tr><td>method and config</td>" + "".join(f"<td>{_method(cfg, v)}</td>" for _, cfg, v in runs) + "</tr>"]
+            "<tr><td>method and config</td>" + "".join(f"<td>{_method(cfg, v)}{_config_text(r)}</td>" for r, cfg, v in runs)
+            + "</tr>"]
 
     def frames(v: dict) -> str:
         tot = v.get("n_frames")
@@ -420,7 +428,7 @@ CSS = ("body{font-family:sans-serif;margin:1.5em;max-width:1600px;color:#222}tab
        ".notes,.sub{color:#666;font-size:12px}.card{font-size:14px;margin-bottom:1em}.card td.num{text-align:right;"
        "font-variant-numeric:tabular-nums}.card tr.grp td{background:#eef;font-weight:bold}.rowh{text-align:left}"
        ".fail ul{margin:0;padding-left:1.2em;color:#a00}.cols{display:flex;gap:1em}.cols>div{flex:1;min-width:0}"
-       "h2{border-bottom:1px solid #ddd;margin-top:1.4em}")
+       "h2{border-bottom:1px solid #ddd;margin-top:1.4em}pre.cfg{font-size:11px;max-height:30em;overflow:auto}")
 
 
 def build_report(run_dirs: str | Path | list[str | Path]) -> str:
