@@ -50,7 +50,7 @@ def _trajectory(run_dir: Path) -> str | None:
     if not (gt.is_file() and est.is_file()):
         return None
     try:
-        data = tr.plot_trajectories(tr.read_tum(est), tr.read_tum(gt))
+        data = tr.plot_trajectories(rf.read_tum(est), rf.read_tum(gt))
     except (BenchError, OSError, ValueError) as e:
         return f"<p>trajectory plot unavailable: {html.escape(str(e))}</p>"
     return _img_tag(base64.b64encode(data).decode("ascii"), "trajectory")
@@ -163,7 +163,7 @@ def _method(cfg: dict, vals: dict) -> str:
 
 
 def _config_text(run_dir: Path) -> str:
-    p = run_dir / "config.yaml"
+    p = run_dir / rf.CONFIG
     if not p.is_file():
         return "<br><span class=fail>no config.yaml</span>"
     return f"<details><summary>config.yaml</summary><pre class=cfg>{html.escape(p.read_text())}</pre></details>"
@@ -174,7 +174,7 @@ def _failures(run_dir: Path, vals: dict) -> list[str]:
     for k, what in (("n_dropped", "frames dropped"), ("n_lost", "frames lost"), ("n_skipped", "bad frames skipped")):
         if isinstance(vals.get(k), (int, float)) and vals[k] > 0:
             out.append(f"{vals[k]} {what}")
-    p = run_dir / "failures.csv"  # kind,frame,end_frame,value,threshold,detail (per-frame diagnostics)
+    p = run_dir / rf.FAILURES  # kind,frame,end_frame,value,threshold,detail (per-frame diagnostics)
     if p.is_file():
         import csv
 
@@ -262,7 +262,7 @@ def _error_over_time(run_dir: Path, vals: dict) -> str | None:
     import matplotlib.pyplot as plt
     import pandas as pd
 
-    pf = run_dir / "per_frame.csv"
+    pf = run_dir / rf.PER_FRAME
     cols = [("ate_cm", "ATE [cm]"), ("rpe_trans_cm", "RPE trans [cm]"), ("rpe_rot_deg", "RPE rot [deg]"),
             ("depth_l1_cm", "depth L1 [cm]"), ("psnr_db", "PSNR [dB]")]
     loops = [e.get("frame") for e in vals.get("loop_events") or [] if e.get("frame") is not None]
@@ -286,10 +286,10 @@ def _error_over_time(run_dir: Path, vals: dict) -> str | None:
         return _img_tag(_png_b64(fig), "error over time") + "<p class=sub>from per_frame.csv</p>"
     from bench.eval import trajectory as tr
 
-    gt, est = run_dir / "traj_gt.tum", run_dir / "traj_est.tum"
+    gt, est = run_dir / rf.TRAJ_GT, run_dir / rf.TRAJ_EST
     if not (gt.is_file() and est.is_file()):
         return None
-    al = tr.align_and_errors(tr.read_tum(est), tr.read_tum(gt))
+    al = tr.align_and_errors(rf.read_tum(est), rf.read_tum(gt))
     fig, ax = plt.subplots(figsize=(9, 2.6))
     ax.plot(al.t - al.t[0], al.errors_cm, ".-", ms=3, lw=0.8)
     ax.set_xlabel("time since first pose [s]"); ax.set_ylabel("ATE [cm]"); ax.grid(alpha=0.3)
@@ -299,13 +299,13 @@ def _error_over_time(run_dir: Path, vals: dict) -> str | None:
 
 
 def _render_dir(run_dir: Path) -> tuple[Path, str] | None:
-    root = run_dir / "renders"
+    root = run_dir / rf.RENDERS
     if not root.is_dir():
         return None
     for proto in ("random100", "every5", *sorted(p.name for p in root.iterdir())):
         for pose in ("est", "gt"):
             d = root / proto / pose
-            if proto not in ("gt_frames", "loop") and d.is_dir() and any(d.glob("*.rgb.png")):
+            if proto not in (rf.GT_FRAMES, rf.LOOP_RENDERS) and d.is_dir() and any(d.glob("*.rgb.png")):
                 return d, f"{proto}/{pose}"
     return None
 
@@ -329,7 +329,7 @@ def _renders(run_dir: Path, n: int = 3) -> str | None:
     if found is None:
         return None
     d, label = found
-    gt_dir = run_dir / "renders" / "gt_frames"
+    gt_dir = run_dir / rf.RENDERS / rf.GT_FRAMES
     pick = _picks(d, gt_dir, n)
     if not pick:
         return None
@@ -361,7 +361,7 @@ def _uncertainty(run_dir: Path) -> str | None:
 
     from bench import figures
 
-    if _render_dir(run_dir) is None or not any((run_dir / "renders").glob("*/*/*.unc.npy")):
+    if _render_dir(run_dir) is None or not any((run_dir / rf.RENDERS).glob("*/*/*.unc.npy")):
         return None
     with tempfile.TemporaryDirectory() as td:
         res = figures.uncertainty_figure(run_dir, Path(td) / "u.png")
@@ -377,7 +377,7 @@ def _uncertainty_images(run_dir: Path, n: int = 3) -> str | None:
     from bench.eval import image
 
     d, label = _render_dir(run_dir)
-    gt_dir = run_dir / "renders" / "gt_frames"
+    gt_dir = run_dir / rf.RENDERS / rf.GT_FRAMES
     pick = [i for i in _picks(d, gt_dir, n) if (d / f"{i:06d}.unc.npy").is_file()]
     if not pick:
         return None
@@ -440,9 +440,7 @@ def build_report(run_dirs: str | Path | list[str | Path]) -> str:
     for d in dirs:
         if not d.is_dir():
             raise FileNotFoundError(f"{d}: no such run folder")
-    from bench.eval.evaluate import read_config
-
-    runs = [(d, read_config(d), _load(d)) for d in dirs]
+    runs = [(d, rf.read_config(d) or {}, _load(d)) for d in dirs]
     title = " vs ".join(d.name for d in dirs)
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
              f"<style>{CSS}</style></head><body><h1>{'Runs' if len(dirs) > 1 else 'Run'} {html.escape(title)}</h1>",
@@ -475,5 +473,5 @@ def write_report(run_dirs: str | Path | list[str | Path], out: str | Path | None
     """Write the report; default ``RUN_DIR/report.html`` for one run, ``RUN_DIR_1/compare.html`` for several."""
     dirs = [Path(d) for d in (run_dirs if isinstance(run_dirs, (list, tuple)) else [run_dirs])]
     if out is None:
-        out = dirs[0] / ("report.html" if len(dirs) == 1 else "compare.html")
+        out = dirs[0] / (rf.REPORT_HTML if len(dirs) == 1 else "compare.html")
     return io.write_text(Path(out), build_report(dirs))

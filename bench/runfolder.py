@@ -23,6 +23,10 @@ Files (names are the constants below; all whole-file writes are atomic, see :mod
 ``checkpoint.pt``           runner      resume state (lock-step only; removed when the run finishes)
 ``metrics.json``            runner      the **summary record** (written last)
 ``eval.json``               evaluator   the **evaluation record** (``bench eval`` rewrites it)
+``per_frame.csv``           evaluator   per-frame errors and states (per-frame diagnostics), optional
+``failures.csv``            evaluator   failure list (per-frame diagnostics), optional
+``report.html``             report      ``bench report`` (self-contained HTML)
+``view.rrd``, ``live.rrd``  viewer      Rerun recordings (``bench view``; ``bench run --viewer rerun``)
 ==========================  ==========  =================================================================
 
 TUM trajectories: one line ``t tx ty tz qx qy qz qw`` per pose, camera-to-world, metres, OpenCV axes.
@@ -80,6 +84,11 @@ RENDERS = "renders"
 GT_FRAMES = "gt_frames"
 LOOP_RENDERS = "loop"
 FRAMES_TXT = "frames.txt"
+PER_FRAME = "per_frame.csv"  # per-frame diagnostics (evaluator), read by the report and viewer
+FAILURES = "failures.csv"  # kind,frame,end_frame,value,threshold,detail (per-frame diagnostics)
+REPORT_HTML = "report.html"  # bench report (bench/report.py)
+VIEW_RRD = "view.rrd"  # bench view (bench/viewer.py): Rerun recording of the finished folder
+LIVE_RRD = "live.rrd"  # bench run --viewer rerun: Rerun recording logged while the run went
 APPEND_LOGS = (LATENCY, LATENCY_KF, TRAJ_ONLINE, MEMORY)  # flushed per line; truncated on resume
 RENDER_SUFFIXES = (".rgb.png", ".depth.png", ".unc.npy", ".submap.png")
 

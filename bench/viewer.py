@@ -31,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import runfolder as rf
 from bench.errors import BenchError
 from ngel.geometry import se3
 
-DEPTH_PNG_SCALE = 5000.0  # renders/*.depth.png: metres = value / 5000
 UNC_LOG10_RANGE = (-4.0, 0.0)  # eval/uncertainty colour scale: log10 sigma^2 (depth variance, m^2)
 ERR_RANGE_M = (0.0, 0.10)  # eval/depth_error colour scale [m]
 PER_FRAME_ERRORS = ("ate_cm", "rpe_trans_cm", "rpe_rot_deg", "depth_l1_cm", "psnr_db")
@@ -89,13 +89,11 @@ class _Run:
         self.missing: list[str] = []
 
     def tum(self, name: str) -> np.ndarray | None:
-        from bench.eval.trajectory import read_tum
-
         p = self.dir / name
         if not p.is_file():
             self.missing.append(f"{name} (trajectory)")
             return None
-        arr = read_tum(p)
+        arr = rf.read_tum(p)
         return arr if len(arr) else None
 
     def csv_rows(self, name: str) -> list[dict[str, str]] | None:
@@ -105,36 +103,23 @@ class _Run:
         with open(p, newline="") as f:
             return list(csv.DictReader(f))
 
-    def json(self, name: str) -> dict:
-        p = self.dir / name
-        try:
-            d = json.loads(p.read_text()) if p.is_file() else {}
-        except ValueError:
-            raise BenchError(f"{p}: not valid JSON") from None
-        return d if isinstance(d, dict) else {}
-
     def config(self) -> dict:
-        import yaml
-
-        p = self.dir / "config.yaml"
-        if not p.is_file():
-            self.missing.append("config.yaml (intrinsics, dataset)")
-            return {}
-        return yaml.safe_load(p.read_text()) or {}
+        cfg = rf.read_config(self.dir)
+        if cfg is None:
+            self.missing.append(f"{rf.CONFIG} (intrinsics, dataset)")
+        return cfg or {}
 
     def frame_of_time(self) -> dict[float, int]:
         """Timestamp -> frame position: ``per_frame.csv`` when present, else the tracked rows of
         ``latency.csv`` zipped with ``traj_online.tum`` (both written in tracking order)."""
-        rows = self.csv_rows("per_frame.csv")
+        rows = self.csv_rows(rf.PER_FRAME)
         if rows:
             return {round(float(r["timestamp"]), 6): int(r["frame"]) for r in rows if r.get("timestamp")}
-        lat = self.csv_rows("latency.csv") or []
-        online = self.dir / "traj_online.tum"
+        lat = self.csv_rows(rf.LATENCY) or []
+        online = self.dir / rf.TRAJ_ONLINE
         if not online.is_file():
             return {}
-        from bench.eval.trajectory import read_tum
-
-        ts = read_tum(online)[:, 0]
+        ts = rf.read_tum(online)[:, 0]
         ok = [int(r["frame"]) for r in lat if r.get("state") == "ok" and r.get("dropped") != "1"]
         return {round(float(t), 6): f for t, f in zip(ts, ok)}
 
@@ -159,7 +144,7 @@ def _open_dataset(run: _Run, cfg: dict):
         from ngel.config import load_config
 
         if ds.get("path") and resolve_path(ds["path"]).is_dir():
-            return open_sequence(load_config(run.dir / "config.yaml").dataset)
+            return open_sequence(load_config(run.dir / rf.CONFIG).dataset)
         if ds.get("path"):
             run.missing.append(f"keyframe images (dataset {ds.get('path')} not on disk; poses only)")
     except Exception as e:  # any dataset problem: poses only, say why
@@ -226,9 +211,7 @@ def _gt_to_map(run: _Run, gt: np.ndarray, est: np.ndarray | None) -> np.ndarray:
     """4x4 taking reference poses into the map's world: ``gt_to_est.json`` when the render step wrote
     it, else the same rule computed here (T = T_est(f0) T_gt(f0)^-1 at the first frame with both
     poses), else identity."""
-    from bench.eval.evaluate import read_gt_to_est
-
-    T = read_gt_to_est(run.dir)
+    T = rf.read_gt_to_est(run.dir)
     if T is not None:
         return T
     if est is not None:
@@ -244,7 +227,7 @@ def _log_trajectories(r: Recorder, run: _Run, t2f: dict[float, int], K):
     """Everything in the map's world (the estimate's frame): the estimate and online poses as
     written, the reference mapped by :func:`_gt_to_map`. Returns the ATE alignment (per-pose errors)."""
     rr = r.rr
-    gt, est, online = run.tum("traj_gt.tum"), run.tum("traj_est.tum"), run.tum("traj_online.tum")
+    gt, est, online = run.tum(rf.TRAJ_GT), run.tum(rf.TRAJ_EST), run.tum(rf.TRAJ_ONLINE)
     if gt is not None:
         A = _gt_to_map(run, gt, est)
         pts = gt[:, 1:4] @ A[:3, :3].T + A[:3, 3]
@@ -271,7 +254,7 @@ def _log_trajectories(r: Recorder, run: _Run, t2f: dict[float, int], K):
 
 
 def _log_keyframes(r: Recorder, run: _Run, seq, t2f: dict[float, int], K, max_images: int) -> None:
-    kf_traj = run.tum("traj_kf_est.tum")
+    kf_traj = run.tum(rf.TRAJ_KF_EST)
     if kf_traj is None:
         return
     step = max(1, -(-len(kf_traj) // max(1, max_images)))
@@ -292,7 +275,7 @@ def _log_keyframes(r: Recorder, run: _Run, seq, t2f: dict[float, int], K, max_im
 
 def _log_mesh(r: Recorder, run: _Run) -> None:
     rr = r.rr
-    p = run.dir / "mesh.ply"
+    p = run.dir / rf.MESH
     if not p.is_file():
         run.missing.append("mesh.ply (no mapper, or an empty map)")
     else:
@@ -302,22 +285,16 @@ def _log_mesh(r: Recorder, run: _Run) -> None:
         cols = None if c is None else (np.clip(c, 0, 1) * 255).astype(np.uint8)
         r.log("world/mesh", rr.Mesh3D(vertex_positions=v.astype(np.float32), triangle_indices=f.astype(np.uint32),
                                       vertex_colors=cols), static=True)
-    sub = run.json("submaps.json")
-    anchors = sub.get("anchors") if sub else None
-    if anchors:
-        pts = np.array([a["pose"] for a in anchors], np.float64)[:, :3, 3]
-        r.log("world/submaps/anchors", rr.Points3D(pts, radii=0.04, labels=[str(a.get("kf_id")) for a in anchors]),
-              static=True)
-    else:
-        run.missing.append("per-sub-map meshes and anchors (the run folder holds only the merged mesh.ply)")
+    # the runner writes only the merged mesh: no per-sub-map mesh or anchor to show
+    run.missing.append("per-sub-map meshes and anchors (the run folder holds only the merged mesh.ply)")
 
 
 def _pick_render_dir(run: _Run) -> tuple[Path, str] | None:
-    root = run.dir / "renders"
+    root = run.dir / rf.RENDERS
     for pose in ("est", "gt"):
         for proto in sorted(p.name for p in root.iterdir()) if root.is_dir() else []:
             d = root / proto / pose
-            if proto not in ("gt_frames", "loop") and d.is_dir() and any(d.glob("*.rgb.png")):
+            if proto not in (rf.GT_FRAMES, rf.LOOP_RENDERS) and d.is_dir() and any(d.glob("*.rgb.png")):
                 return d, f"{proto}/{pose}"
     return None
 
@@ -329,7 +306,7 @@ def _log_renders(r: Recorder, run: _Run, f2t: dict[int, float]) -> None:
         run.missing.append("renders/<protocol>/<pose>/ (no mapper or eval frames)")
         return
     d, label = picked
-    gt_dir = run.dir / "renders" / "gt_frames"
+    gt_dir = run.dir / rf.RENDERS / rf.GT_FRAMES
     r.log("eval", rr.TextDocument(f"renders/{label} next to renders/gt_frames; uncertainty colour: log10 sigma^2 "
                                   f"in [{UNC_LOG10_RANGE[0]}, {UNC_LOG10_RANGE[1]}]; depth error colour: |depth - GT| "
                                   f"in [{ERR_RANGE_M[0]}, {ERR_RANGE_M[1]}] m"), static=True)
@@ -340,11 +317,11 @@ def _log_renders(r: Recorder, run: _Run, f2t: dict[int, float]) -> None:
         r.at(i, f2t.get(i))
         rgb = _read_png(p)
         dp = d / f"{i:06d}.depth.png"
-        dep = _read_png(dp).astype(np.float32) / DEPTH_PNG_SCALE if dp.is_file() else None
+        dep = _read_png(dp).astype(np.float32) / rf.DEPTH_PNG_SCALE if dp.is_file() else None
         r.images("eval/render", rgb, dep)
         g_rgb_p, g_dep_p = gt_dir / f"{i:06d}.rgb.png", gt_dir / f"{i:06d}.depth.png"
         g_rgb = _read_png(g_rgb_p) if g_rgb_p.is_file() else None
-        g_dep = _read_png(g_dep_p).astype(np.float32) / DEPTH_PNG_SCALE if g_dep_p.is_file() else None
+        g_dep = _read_png(g_dep_p).astype(np.float32) / rf.DEPTH_PNG_SCALE if g_dep_p.is_file() else None
         r.images("eval/gt", g_rgb, g_dep)
         up = d / f"{i:06d}.unc.npy"
         if up.is_file():
@@ -383,8 +360,8 @@ def _log_series(r: Recorder, run: _Run, aligned, t2f: dict[float, int]) -> None:
         if row.get("start_s") and row.get("end_s"):
             r.at(int(row["frame"]))
             r.log("stats/track_ms", rr.Scalars((float(row["end_s"]) - float(row["start_s"])) * 1000.0))
-    kf = run.csv_rows("latency_kf.csv") or []
-    mem = run.csv_rows("memory.csv") or []
+    kf = run.csv_rows(rf.LATENCY_KF) or []
+    mem = run.csv_rows(rf.MEMORY) or []
     for m in mem:  # memory.csv row n = after the n-th mapped keyframe
         n = int(float(m["kf_index"]))
         if 1 <= n <= len(kf):
@@ -409,7 +386,7 @@ def _log_events(r: Recorder, run: _Run, metrics: dict) -> None:
         if f is not None:
             r.at(int(f))
             r.log("events/loop_closing", rr.TextLog(json.dumps(ev, default=str), level="INFO"))
-    for f in run.csv_rows("failures.csv") or []:  # kind,frame,end_frame,value,threshold,detail
+    for f in run.csv_rows(rf.FAILURES) or []:  # kind,frame,end_frame,value,threshold,detail
         if f.get("frame"):
             r.at(int(float(f["frame"])))
             r.log("events/failure", rr.TextLog(f"{f.get('kind')}: frames {f.get('frame')}-{f.get('end_frame') or f.get('frame')}"
@@ -424,7 +401,7 @@ def write_recording(run_dir: str | Path, out: str | Path | None = None, max_keyf
     if not run_dir.is_dir():
         raise FileNotFoundError(f"{run_dir}: no such run folder")
     run = _Run(run_dir)
-    metrics = run.json("metrics.json")
+    metrics = rf.read_metrics(run_dir)
     if not metrics:
         run.missing.append("metrics.json (run not finished: loop events and counts absent)")
     cfg = run.config()
@@ -432,7 +409,7 @@ def write_recording(run_dir: str | Path, out: str | Path | None = None, max_keyf
     K = _intrinsics(cfg, seq)
     t2f = run.frame_of_time()
     f2t = {f: t for t, f in t2f.items()}
-    r = Recorder(Path(out) if out else run_dir / "view.rrd", app="ngel-slam")
+    r = Recorder(Path(out) if out else run_dir / rf.VIEW_RRD, app="ngel-slam")
     try:
         r.log("run", r.rr.TextDocument(f"run folder {run_dir.resolve()}\n"
                                        f"tracker {(cfg.get('tracker') or {}).get('kind')}, mapper "
@@ -469,7 +446,7 @@ class LiveViewer:
     goes, to ``RUN_DIR/live.rrd`` (and a spawned viewer when a display exists)."""
 
     def __init__(self, run_dir: Path, intrinsics, spawn: bool | None = None) -> None:
-        self.r = Recorder(Path(run_dir) / "live.rrd", app="ngel-slam-live", spawn=has_display() if spawn is None else spawn)
+        self.r = Recorder(Path(run_dir) / rf.LIVE_RRD, app="ngel-slam-live", spawn=has_display() if spawn is None else spawn)
         self.K = (intrinsics.K, intrinsics.width, intrinsics.height) if intrinsics is not None else None
         self.path: list[np.ndarray] = []
 

@@ -55,7 +55,7 @@ def write_run(root: Path, name: str = "run", drift: float = 0.001, loop: bool = 
         io.write_image(run / f"renders/every5/est/{f:06d}.depth.png", np.round((d + 0.01) * 5000).astype(np.uint16))
         io.write_npy(run / f"renders/every5/est/{f:06d}.unc.npy", (rng.random((H, W)) * 0.01).astype(np.float32))
     io.write_text(run / "renders/every5/frames.txt", "0\n5\n10\n15\n")
-    from bench.render_eval import write_mesh_ply
+    from bench.runfolder import write_mesh_ply
 
     write_mesh_ply(run / "mesh.ply", np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float),
                    np.array([[0, 1, 2], [1, 3, 2]]), np.full((4, 3), 0.5))
