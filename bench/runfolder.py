@@ -29,6 +29,8 @@ Files (names are the constants below; all whole-file writes are atomic, see :mod
 ``.replaced/``              runner      an older run's files while ``--overwrite`` replaces it
 ``per_frame.csv``           evaluator   per replayed frame, :data:`PER_FRAME_HEADER` (``bench/eval/diagnostics.py``)
 ``failures.csv``            evaluator   one row per detected failure, :data:`FAILURES_HEADER`
+``report.html``             report      ``bench report`` (self-contained HTML)
+``view.rrd``, ``live.rrd``  viewer      Rerun recordings (``bench view``; ``bench run --viewer rerun``)
 ==========================  ==========  =================================================================
 
 TUM trajectories: one line ``t tx ty tz qx qy qz qw`` per pose, camera-to-world, metres, OpenCV axes.
@@ -93,6 +95,9 @@ LOOP_RENDERS = "loop"
 FRAMES_TXT = "frames.txt"
 LOCK = ".lock"  # see bench.outdir
 REPLACED = ".replaced"
+REPORT_HTML = "report.html"  # bench report (bench/report.py)
+VIEW_RRD = "view.rrd"  # bench view (bench/viewer.py): Rerun recording of the finished folder
+LIVE_RRD = "live.rrd"  # bench run --viewer rerun: Rerun recording logged while the run went
 APPEND_LOGS = (LATENCY, LATENCY_KF, TRAJ_ONLINE, MEMORY, FRAMES)  # flushed per line; truncated on resume
 RENDER_SUFFIXES = (".rgb.png", ".depth.png", ".unc.npy", ".submap.png")
 

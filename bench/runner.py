@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import progress
 from bench import runfolder as rf
 from bench.errors import BenchError
 from bench.loaders.base import BadFrameError
@@ -265,7 +266,7 @@ def _plan_replay(cfg: RunConfig, resample: bool) -> _ReplayPlan:
 
     dcfg = cfg.dataset
     if dcfg.kind == "synthetic":
-        from bench.synth import ensure_synthetic
+        from bench.synth_presets import ensure_synthetic
 
         ensure_synthetic(dcfg)
     seq = open_sequence(dcfg)
@@ -354,7 +355,7 @@ class _Replayer:
     """Stage 5: the replay loop's callbacks (frame loading, tracking, map events, timings, checkpoints)."""
 
     def __init__(self, cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState, tracker, mapper,
-                 log: logging.Logger, resample: bool, k0: int, quiet: bool) -> None:
+                 log: logging.Logger, resample: bool, k0: int, quiet: bool, viewer: str | None = None) -> None:
         from ngel.slam import Slam
 
         self.cfg, self.rp, self.out, self.st, self.log = cfg, rp, out, st, log
@@ -368,15 +369,20 @@ class _Replayer:
         if self.perturbs:
             log.warning("input perturbations: " + ", ".join(f"{p.kind} {p.level:g} (seed {p.seed})"
                                                             for p in self.perturbs))
-        from tqdm import tqdm
+        self.bar = progress.bar(len(rp.plan), "replay", "frame", quiet, initial=k0)
+        self.live = None
+        if viewer == "rerun":
+            from bench.viewer import LiveViewer
 
-        self.bar = tqdm(total=len(rp.plan), initial=k0, desc="replay", unit="frame", disable=quiet, leave=False)
+            self.live = LiveViewer(out, rp.seq.intrinsics)
         self.ck_every = cfg.checkpoint_every if cfg.replay.mode == "lockstep" else 0
         self.n_done, self.kf_at_ckpt = k0, len(st.kf_ids)
 
     def on_map_event(self, ev) -> None:
         st = self.st
         st.mapping_s += ev.end - ev.start
+        if self.live is not None:
+            self.live.map_event(ev, self.mapper)
         if ev.kind == "frame":
             st.n_frames_mapped += 1
         elif ev.kind == "keyframe":
@@ -431,6 +437,8 @@ class _Replayer:
         st.frames[pos] = _FrameMeta(frame.timestamp, frame.gt_pose)
         st.sched[frame.index] = self.sched_of[pos]
         res = self.slam.step(frame).track
+        if self.live is not None:
+            self.live.frame(frame, res)
         now = self.rp.replay.sim.now()
         for kf in res.new_keyframes:
             st.tracked_at[kf.kf_id] = now
@@ -465,6 +473,8 @@ class _Replayer:
         finally:
             self.bar.close()
             self.st.close()
+            if self.live is not None:
+                self.log.info(f"live recording: {self.live.close()}")
         final = self.tracker.final_trajectory()
         self.tracker.close()
         return final
@@ -510,6 +520,7 @@ def _run_stats(cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState, mapper
         metrics["map_mb"] = mapper.memory_bytes() / 1e6
         metrics["mapping_s"] = st.mapping_s
         metrics["n_frames_mapped"] = st.n_frames_mapped if mapper.inputs is MapperInput.FRAMES else st.n_mapped
+        progress.stage("render", quiet)
         render_and_save(cfg, rp.seq, mapper, out, [p for p, _ in plan], final, log, quiet)
     return metrics
 
@@ -533,14 +544,16 @@ def _evaluate(out: Path, metrics: dict[str, Any], log: logging.Logger, t_wall0: 
     return metrics
 
 
-def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, overwrite: bool = False) -> RunResult:
+def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, overwrite: bool = False,
+        viewer: str | None = None) -> RunResult:
     """One run of ``cfg`` into the run folder ``out`` (stages above, in order). Named ablations become
     typed ``mapper.variant`` fields and the registry checks the components before anything else; the
     sequence and the requested frames are checked before the folder is touched; the folder is guarded
     by :func:`bench.outdir.guard_run_folder` (refused when it holds a run unless ``overwrite``; locked;
     an old run is replaced only when this one has finished). On an error the summary record is
     written with status ``failed`` (no metrics) and the exception propagates; an interrupt (Ctrl-C,
-    a signal) leaves the folder unfinished, to resume from its checkpoint."""
+    a signal) leaves the folder unfinished, to resume from its checkpoint. ``viewer="rerun"`` also logs
+    the run live to ``out/live.rrd`` (:class:`bench.viewer.LiveViewer`)."""
     from bench.ablations import apply_ablations
     from bench.outdir import guard_run_folder
     from ngel import registry
@@ -550,13 +563,14 @@ def run(cfg: RunConfig, out: Path, quiet: bool = False, resample: bool = True, o
     out = Path(out)
     rp = _plan_replay(cfg, resample)
     with guard_run_folder(out, overwrite=overwrite):
-        return _run_in(cfg, out, rp, quiet, resample, None)
+        return _run_in(cfg, out, rp, quiet, resample, None, viewer)
 
 
-def _run_in(cfg: RunConfig, out: Path, rp: _ReplayPlan, quiet: bool, resample: bool, _ckpt: dict | None) -> RunResult:
+def _run_in(cfg: RunConfig, out: Path, rp: _ReplayPlan, quiet: bool, resample: bool, _ckpt: dict | None,
+            viewer: str | None = None) -> RunResult:
     log = _prepare_folder(cfg, out, _ckpt, quiet)
     try:
-        return _run_stages(cfg, out, log, quiet, resample, _ckpt, rp)
+        return _run_stages(cfg, out, log, quiet, resample, _ckpt, rp, viewer)
     except Exception as e:
         if not rf.is_finished_run(out):
             try:
@@ -567,14 +581,14 @@ def _run_in(cfg: RunConfig, out: Path, rp: _ReplayPlan, quiet: bool, resample: b
 
 
 def _run_stages(cfg: RunConfig, out: Path, log: logging.Logger, quiet: bool, resample: bool,
-                ckpt: dict | None, rp: _ReplayPlan) -> RunResult:
+                ckpt: dict | None, rp: _ReplayPlan, viewer: str | None = None) -> RunResult:
     t_wall0 = time.perf_counter()
     _seed_everything(cfg)
     log.info(rp.summary)
     _log_data_warnings(rp, log)
     st = _RunState(out)
     tracker, mapper, k0, t_sim0 = _build_components(cfg, rp, out, st, ckpt, log)
-    replayer = _Replayer(cfg, rp, out, st, tracker, mapper, log, resample, k0, quiet)
+    replayer = _Replayer(cfg, rp, out, st, tracker, mapper, log, resample, k0, quiet, viewer)
     final = replayer.run(k0, t_sim0)
     if not final:  # a run that measured nothing is a failed run, never a finished one
         raise BenchError(f"no frame was tracked: {st.n_skipped} skipped, {st.n_lost} lost of the {len(rp.plan)} "
@@ -585,6 +599,7 @@ def _run_stages(cfg: RunConfig, out: Path, log: logging.Logger, quiet: bool, res
         metrics["n_perturb_dropped"] = st.n_perturb_dropped
         if ckpt is None:  # a resumed run did not see (nor hash) the frames before its checkpoint
             metrics["perturb_digest"] = replayer.in_digest.hexdigest()
+    progress.stage("evaluate", quiet)
     metrics = _evaluate(out, metrics, log, t_wall0)
     rf.write_summary(out, metrics)  # written last: a finished run's mark
     (out / CKPT).unlink(missing_ok=True)

@@ -36,7 +36,7 @@ CHOICES = {"mode": _choices(ReplayConfig, "mode"), "on_bad_frame": _choices(Data
 _TYPES = {"start": int, "frames": int, "stride": int, "seed": int, "speed": float}
 CONFIG_OPTIONS = ("scene", "config", *FLAG_KEYS, "ablate", "set")
 # options that steer the runner, not the config (accepted and ignored here)
-RUNNER_OPTIONS = ("no_resample", "out", "quiet", "if_present", "resume", "overwrite")
+RUNNER_OPTIONS = ("no_resample", "out", "quiet", "if_present", "resume", "overwrite", "viewer")
 
 
 def _typed(name: str, v: Any) -> Any:

@@ -437,6 +437,9 @@ def write_sequence(out: Path, frames, mesh: tuple[np.ndarray, np.ndarray, np.nda
     try:
         (tmp / "results").mkdir()
         lines = []
+        from bench import progress
+
+        frames = progress.iterate(frames, f"synth {out.name}", "frame", total=params.get("frames"))
         for i, (T, rgb, depth) in enumerate(frames):
             d16 = np.clip(np.round(depth * REPLICA_DEPTH_SCALE), 0, 65535).astype(np.uint16)
             # plain writes: the whole folder is renamed into place at the end (atomic as a unit)
@@ -472,31 +475,6 @@ def preset_for(name: str) -> dict | None:
     if m:
         return dict(frames=int(m[1]), size=(int(m[2]), int(m[3])), seed=int(m[4]), loop=bool(m[5]))
     return None
-
-
-def ensure_synthetic(cfg: "DatasetConfig") -> Path:  # noqa: F821
-    """The synthetic sequence at ``cfg.path`` (relative to the repo root), generated if absent.
-
-    Generation parameters come from the folder name (see ``preset_for``): ``default`` = 300 frames
-    640x480 seed 0 loop, ``tiny`` = 40 frames 160x120 seed 0 loop; ``apartment`` / ``apartment_tiny``
-    are the multi-room walk of ``bench.apartment`` (``APARTMENT_PRESETS``).
-    """
-    from bench.loaders.base import DataError
-    from bench.loaders.common import resolve_path
-
-    path = resolve_path(cfg.path)
-    if path.exists():
-        return path
-    from bench.apartment import APARTMENT_PRESETS, generate_apartment
-
-    if path.name in APARTMENT_PRESETS:
-        return generate_apartment(path, **APARTMENT_PRESETS[path.name])
-    params = preset_for(path.name)
-    if params is None:
-        known = ", ".join([*PRESETS, *APARTMENT_PRESETS])
-        raise DataError(f"{path}: no such folder, and '{path.name}' is not a synthetic preset "
-                        f"({known}, or f<frames>_<W>x<H>_s<seed>[_loop]); run `bench synth --out {path}`")
-    return generate(path, **params)
 
 
 if __name__ == "__main__":  # quick timing

@@ -76,7 +76,7 @@ def test_walk_leaves_room_returns_another_way_and_retraces():
 
 
 def test_ensure_synthetic_knows_apartment_presets(tmp_path, monkeypatch):
-    import bench.synth as S
+    import bench.synth_presets as S
     from ngel.config import DatasetConfig
 
     calls = []

@@ -8,7 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from bench.synth import build_room, ensure_synthetic, generate, intrinsics_for, trajectory
+from bench.synth import build_room, generate, intrinsics_for, trajectory
+from bench.synth_presets import ensure_synthetic
 from ngel.config import DatasetConfig
 
 from conftest import assert_depth_matches_mesh

@@ -1,16 +1,14 @@
 """``bench data check``: parse a dataset folder and print a JSON summary (exit 2 if malformed).
-``bench data stats PATH``: frame statistics of its colour images (``bench.framestats``), JSON."""
+``bench data stats PATH``: frame statistics of its colour images (``bench.framestats``), JSON.
+``bench data fetch KIND [NAME]``: download, verify, unpack and check a dataset (``bench.fetch``)."""
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
 from bench.commands._args import positive_int
-
-MAX_WARNINGS = 20
+from bench.loaders.check import check  # noqa: F401 - the library behind `bench data check`
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -25,51 +23,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s = sub.add_parser("stats", help="frame statistics (gradient fraction, power-spectrum slope) as JSON")
     s.add_argument("path", type=Path, help="dataset folder")
     s.add_argument("--dataset", default=None, help="dataset kind (default: detect from the layout)")
-    s.add_argument("--samples", type=int, default=20, help="frames read (evenly spaced)")
+    s.add_argument("--samples", type=positive_int, default=20, help="frames read (evenly spaced)")
     s.set_defaults(func=run_stats)
 
-
-def check(kind: str | None, path: Path, samples: int = 10) -> dict:
-    """Summary dict of the sequence at ``path`` (see ``bench data check``). Raises DataError."""
-    from bench.loaders.base import BadFrameError
-    from bench.loaders.folder import evenly_spaced, open_folder
-
-    seq = open_folder(path, kind)
-    n = len(seq)
-    picks = evenly_spaced(n, samples)
-    lo, hi, fracs, bad = np.inf, -np.inf, [], []
-    for i in picks:
-        try:
-            f = seq.load(i)
-        except BadFrameError as e:
-            bad.append(str(e))
-            continue
-        v = f.depth[f.depth > 0]
-        fracs.append(v.size / f.depth.size)
-        if v.size:
-            lo, hi = min(lo, float(v.min())), max(hi, float(v.max()))
-    K = seq.intrinsics
-    warnings = list(getattr(seq, "warnings", []))
-    mesh = seq.gt_mesh()
-    return {
-        "kind": seq.kind,
-        "path": str(seq.path),
-        "frames": n,
-        "image_size": [K.width, K.height],
-        "intrinsics": {"fx": K.fx, "fy": K.fy, "cx": K.cx, "cy": K.cy, "width": K.width, "height": K.height},
-        "raw_distortion": list(getattr(seq, "raw_intrinsics", K).distortion),
-        "depth_scale": getattr(seq, "depth_scale", None),
-        "sampled_frames": picks,
-        "depth_min_m": round(lo, 4) if fracs and np.isfinite(lo) else None,
-        "depth_max_m": round(hi, 4) if fracs and np.isfinite(hi) else None,
-        "depth_valid_fraction": round(float(np.mean(fracs)), 4) if fracs else None,
-        "gt_poses": int(getattr(seq, "gt_count", lambda: sum(seq.load(i).gt_pose is not None for i in range(n)))()),
-        "gt_mesh": str(mesh) if mesh else None,
-        "time_span_s": round(seq.timestamp(n - 1) - seq.timestamp(0), 4),
-        "bad_sampled_frames": bad,
-        "n_warnings": len(warnings),
-        "warnings": warnings[:MAX_WARNINGS],
-    }
+    f = sub.add_parser("fetch", help="download, verify (SHA-256), unpack and check a dataset",
+                       description="bench data fetch replica | tum SEQ | scannet SCENE | 7scenes SCENE | apartment")
+    f.add_argument("dataset", choices=["replica", "tum", "scannet", "7scenes", "apartment"])
+    f.add_argument("name", nargs="?", default=None, help="TUM sequence (fr1_desk), ScanNet or 7-Scenes scene")
+    f.add_argument("--url", default=None, help="mirror URL (http(s):// or file://) instead of the official source")
+    f.add_argument("--out", type=Path, default=None, help="data root (default datasets/data/)")
+    f.add_argument("--sha256", default=None, help="expected SHA-256 of the archive (overrides datasets/checksums.sha256)")
+    f.add_argument("--quiet", action="store_true", help="no progress output")
+    f.set_defaults(func=run_fetch)
 
 
 def run_check(args: argparse.Namespace) -> int:
@@ -81,4 +46,17 @@ def run_stats(args: argparse.Namespace) -> int:
     from bench.framestats import dataset_stats
 
     print(json.dumps(dataset_stats(args.path, args.dataset, args.samples).to_json(), indent=2))
+    return 0
+
+
+def run_fetch(args: argparse.Namespace) -> int:
+    from bench.fetch import DEFAULT_OUT, fetch
+
+    res = fetch(args.dataset, args.name, args.out or DEFAULT_OUT, url=args.url, sha256=args.sha256, quiet=args.quiet)
+    for c in res.checks:
+        print(f"data check {c['path']}: {c['kind']}, {c['frames']} frames, {c['image_size'][0]}x{c['image_size'][1]}, "
+              f"{c['gt_poses']} GT poses, {c['n_warnings']} warnings")
+    print(f"{res.target} (sha256 {res.sha256}, {'verified' if res.verified else 'no checksum known: unverified'})")
+    print(f"run it: bench run --dataset {res.checks[0]['kind']} --path {res.sequences[0]} (or --scene with the "
+          f"matching configs/ file)")
     return 0

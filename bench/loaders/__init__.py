@@ -44,7 +44,7 @@ def _compatible(kind: str, detected: str | None) -> bool:
 def open_sequence(cfg: DatasetConfig) -> ImageSequence:
     """Parse the dataset folder ``cfg.path`` (relative paths: from the repo root) of layout ``cfg.kind``.
 
-    A missing synthetic folder whose name is a preset is generated (``bench.synth.ensure_synthetic``).
+    A missing synthetic folder whose name is a preset is generated (``bench.synth_presets.ensure_synthetic``).
     Raises DataError (one line naming the folder/file) for unknown kinds, missing or malformed folders,
     a folder of another layout (naming the layout it looks like) and empty sequences.
     """
@@ -57,11 +57,14 @@ def open_sequence(cfg: DatasetConfig) -> ImageSequence:
         raise DataError(f"dataset.path is empty (kind {kind})")
     path = resolve_path(cfg.path)
     if kind == "synthetic" and not path.exists():
-        from bench.synth import ensure_synthetic
+        from bench.synth_presets import ensure_synthetic
 
         path = ensure_synthetic(cfg)
     if not path.is_dir():
-        raise DataError(f"{path}: no such dataset folder")
+        from bench.sources import fetch_command
+
+        cmd = fetch_command(kind, cfg.path)
+        raise DataError(f"{path}: no such dataset folder" + (f" (get it with: {cmd}; see datasets/README.md)" if cmd else ""))
     detected = detect_kind(path)
     if not _compatible(kind, detected):
         raise DataError(f"{path}: wrong dataset kind: expected a {kind} folder but it looks like {detected} "
