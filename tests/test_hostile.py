@@ -525,6 +525,14 @@ def _corrupt_metrics(w: Work) -> Path:
     return d
 
 
+def no_figure(name: str) -> Callable[[Work], None]:
+    """The refused ``bench figure`` drew nothing into ``w.tmp/<name>`` (and changed none of its records)."""
+    def check(w: Work) -> None:
+        unchanged(name)(w)
+        assert not (w.tmp / name / "figures").exists(), "a figure was drawn from an unfinished run"
+    return check
+
+
 def _failed_summary(w: Work) -> Path:
     d = _finished(w)
     (d / "metrics.json").write_text('{"status": "failed", "error": "frame 4: bad"}\n')
@@ -580,6 +588,10 @@ RUN_FOLDER_CASES = [
          after=unchanged("out")),
     Case("report-corrupt-metrics", "finished", lambda w: ["report", str(_corrupt_metrics(w))],
          "metrics.json: not valid JSON", after=unchanged("finished")),
+    Case("figure-killed-run", "finished", lambda w: ["figure", "mesh", str(_without_summary(w))],
+         "not a finished run", after=no_figure("out")),
+    Case("figure-failed-run", "finished", lambda w: ["figure", "uncertainty", str(_failed_summary(w))], "run failed",
+         after=no_figure("finished")),
     Case("table-leaves-out-killed-run", "finished", lambda w: _runs_root(w, _without_summary),
          "left out 1 run folder", rc=0),
     Case("table-names-corrupt-metrics", "finished", lambda w: _runs_root(w, _corrupt_metrics),
@@ -644,7 +656,7 @@ class _DryWork(Work):
         pass
 
 
-COMMANDS = ("run", "eval", "report", "table", "metric", "data", "perf", "synth", "sweep", "regress", "vocab",
+COMMANDS = ("run", "eval", "report", "figure", "table", "metric", "data", "perf", "synth", "sweep", "regress", "vocab",
             "calibrate")
 
 

@@ -10,8 +10,11 @@ KINDS = ("uncertainty", "lms-memory", "loop-closure", "mesh")
 
 
 def cmd_figure(args: argparse.Namespace) -> int:
+    from bench import runfolder as rf
     from bench.figures import make_figure
 
+    for d in args.runs:  # a killed, failed or corrupt run is never drawn as if it were a result
+        rf.require_finished(d)
     res = make_figure(args.kind, args.runs, args.out, protocol=args.protocol, pose=args.pose, loop=args.loop)
     for line in res.lines:
         print(line)
