@@ -87,12 +87,20 @@ def build_submap(scene, frames: range, kf_every: int, octree: OctreeConfig, deco
         sm.add_keyframe(i, fr, fr.gt_pose)
         kf_ids.append(i)
         if iters_per_kf:
-            st = sm.train(iters_per_kf)
-            stats.append({"kf": i, "loss_first": st["loss"][0], "loss_last": st["loss"][-1], "ms": float(np.sum(st["ms"]))})
+            losses, ms, spr = _train_lists(sm.train(iters_per_kf))
+            stats.append({"kf": i, "loss_first": losses[0], "loss_last": losses[-1], "ms": float(np.sum(ms))})
             if log:
-                log(f"kf {i}: loss {st['loss'][0]:.4f} -> {st['loss'][-1]:.4f}, {np.mean(st['ms']):.1f} ms/iter, "
-                    f"{np.mean(st['samples_per_ray']):.1f} samples/ray, {sm.octree.n_voxels} voxels")
+                log(f"kf {i}: loss {losses[0]:.4f} -> {losses[-1]:.4f}, {np.mean(ms):.1f} ms/iter, "
+                    f"{np.mean(spr):.1f} samples/ray, {sm.octree.n_voxels} voxels")
     return sm, kf_ids, stats
+
+
+def _train_lists(st) -> tuple[list[float], list[float], list[float]]:
+    """``SubMap.train``'s record -> (losses, iteration ms, samples per ray); also an older
+    revision's dict (``--against`` runs this module over another checkout)."""
+    if isinstance(st, dict):
+        return st["loss"], st["ms"], st["samples_per_ray"]
+    return list(st.losses), list(st.iter_ms), list(st.samples_per_ray)
 
 
 class _MappingBench:

@@ -20,6 +20,7 @@ import numpy as np
 from bench import runfolder as rf
 from ngel.config import RunConfig
 from ngel.geometry import se3
+from ngel.mapping.reports import LoopStage
 
 
 def select_eval_frames(positions: list[int], n_random: int, every: int, seed: int) -> dict[str, list[int]]:
@@ -115,15 +116,15 @@ class LoopSnapshots:
     def __init__(self, out: Path, seq) -> None:
         self.out, self.seq = out / rf.RENDERS / rf.LOOP_RENDERS, seq
 
-    def __call__(self, stage: str, update, mapper) -> None:
+    def __call__(self, stage: LoopStage, update, mapper) -> None:
         if not update.poses:
             return
         kf = min(update.poses)
         d = self.out / f"{update.frame_index:06d}"
         f = self.seq.load(kf)
-        if stage == "before":
+        if stage is LoopStage.BEFORE:
             rf.write_image(d / "gt" / rf.render_name(kf, ".rgb.png"), f.rgb)
             rf.write_image(d / "gt" / rf.render_name(kf, ".depth.png"), rf.depth_png(f.depth))
         r = mapper.render(update.poses[kf], f.intrinsics)
-        rf.write_image(d / stage / rf.render_name(kf, ".rgb.png"), rf.rgb8(r.rgb))
-        rf.write_image(d / stage / rf.render_name(kf, ".depth.png"), rf.depth_png(r.depth))
+        rf.write_image(d / stage.value / rf.render_name(kf, ".rgb.png"), rf.rgb8(r.rgb))
+        rf.write_image(d / stage.value / rf.render_name(kf, ".depth.png"), rf.depth_png(r.depth))

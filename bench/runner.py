@@ -387,22 +387,22 @@ class _Replayer:
             st.n_frames_mapped += 1
         elif ev.kind == "keyframe":
             s = ev.stats
-            losses = s.get("losses", [])
-            iter_ms = s.get("iter_ms", [])
+            losses = list(s.losses)
+            iter_ms = list(s.iter_ms)
             k = _settled_iter(losses)
             integrated = ev.start + (sum(iter_ms[:k]) / 1000.0 if iter_ms else ev.end - ev.start)
             st.kf_log.write(f"{ev.kf_id},{st.sched.get(ev.kf_id, float('nan')):.6f},"
                             f"{st.tracked_at.get(ev.kf_id, float('nan')):.6f},{integrated:.6f},"
-                            f"{s.get('iters', len(losses))},{s.get('loss_first', float('nan'))},"
-                            f"{s.get('loss_last', float('nan'))},{k}")
+                            f"{s.iters},{s.loss_first},{s.loss_last},{k}")
             if self.mapper is not None:
                 st.n_mapped += 1
+                n_submaps = self.mapper.stats().n_submaps
                 st.mem_log.write(f"{st.n_mapped},{self.mapper.memory_bytes()},"
-                                 f"{self.mapper.stats().get('n_submaps', 1)}")
+                                 f"{1 if n_submaps is None else n_submaps}")
         else:
-            st.loop_events.append({"frame": ev.kf_id, "start_s": ev.start, "end_s": ev.end, **{
-                k: v for k, v in ev.stats.items() if isinstance(v, (int, float, str))}})
-            self.log.info(f"pose update at frame {ev.kf_id}: {ev.stats}")
+            rec = ev.stats.as_record()
+            st.loop_events.append({"frame": ev.kf_id, "start_s": ev.start, "end_s": ev.end, **rec})
+            self.log.info(f"pose update at frame {ev.kf_id}: {rec}")
 
     def load(self, pos: int) -> Frame | BadFrameError | _Dropped:
         """The camera: a frame as delivered (perturbed when ``replay.perturb`` says so)."""
@@ -514,9 +514,9 @@ def _run_stats(cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState, mapper
         from bench.render_eval import render_and_save
 
         mstats = mapper.stats()
-        metrics.update({k: v for k, v in mstats.items() if isinstance(v, (int, float, str))})
-        if mstats.get("loop_events"):
-            metrics["loop_closing"] = mstats["loop_events"]
+        metrics.update(mstats.scalars())
+        if mstats.loop_events:
+            metrics["loop_closing"] = [e.as_record() for e in mstats.loop_events]
         metrics["map_mb"] = mapper.memory_bytes() / 1e6
         metrics["mapping_s"] = st.mapping_s
         metrics["n_frames_mapped"] = st.n_frames_mapped if mapper.inputs is MapperInput.FRAMES else st.n_mapped

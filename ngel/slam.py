@@ -12,12 +12,13 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from ngel.mapping.base import Mapper, MapperInput
+from ngel.mapping.reports import FrameReport, KeyframeReport, PoseUpdateReport
 from ngel.tracking.base import Tracker
 from ngel.types import Frame, Keyframe, PoseUpdate, TrackResult
 
@@ -38,7 +39,7 @@ class MapEvent:
     kf_id: int
     start: float
     end: float
-    stats: dict = field(default_factory=dict)
+    stats: KeyframeReport | FrameReport | PoseUpdateReport
 
 
 @dataclass(frozen=True)
@@ -71,13 +72,13 @@ class Slam:
         t0 = self.now()
         if isinstance(msg, Keyframe):
             stats = self.mapper.add_keyframe(msg)
-            ev = MapEvent("keyframe", msg.kf_id, t0, self.now(), stats or {})
+            ev = MapEvent("keyframe", msg.kf_id, t0, self.now(), stats or KeyframeReport())
         elif isinstance(msg, TrackedFrame):
             stats = self.mapper.add_frame(msg.frame, msg.pose)
-            ev = MapEvent("frame", msg.frame.index, t0, self.now(), stats or {})
+            ev = MapEvent("frame", msg.frame.index, t0, self.now(), stats or FrameReport())
         else:
             stats = self.mapper.update_poses(msg)
-            ev = MapEvent("pose_update", msg.frame_index, t0, self.now(), stats or {})
+            ev = MapEvent("pose_update", msg.frame_index, t0, self.now(), stats or PoseUpdateReport(msg.kind))
         if self.on_map_event is not None:
             self.on_map_event(ev)
 

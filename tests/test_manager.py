@@ -9,6 +9,7 @@ from ngel.config import MapperConfig
 from ngel.geometry import se3
 from ngel.mapping.base import MapperContext
 from ngel.mapping.manager import SubmapManager
+from ngel.mapping.reports import KeyframeReport, LoopStage, PoseUpdateReport, SelectionMethod
 from ngel.types import Frame, Intrinsics, Keyframe, PoseUpdate, PoseUpdateKind
 
 K = Intrinsics(40.0, 40.0, 15.5, 11.5, 32, 24)
@@ -45,16 +46,18 @@ def _threads():
 def test_lms_reuses_submap_on_revisit():
     m = SubmapManager(_cfg())
     poses = [_pose(0.0), _pose(0.05), _pose(4.0), _pose(4.05), _pose(0.02)]
-    sids = [m.add_keyframe(Keyframe(i, _frame(i, p), p))["submap"] for i, p in enumerate(poses)]
-    assert sids == [0, 0, 1, 1, 0]
-    assert m.stats()["n_submaps"] == 2
+    reps = [m.add_keyframe(Keyframe(i, _frame(i, p), p)) for i, p in enumerate(poses)]
+    assert [r.submap for r in reps] == [0, 0, 1, 1, 0]
+    assert [r.new_submap for r in reps] == [True, False, True, False, False]
+    assert m.stats().n_submaps == 2
+    assert [s[2] for s in m.selection_log] == [SelectionMethod.ANCHOR_COVISIBILITY] * 4
 
 
 def test_no_lms_starts_new_submap_every_n():
     cfg = _cfg(selection="every_n")
     cfg.submaps.new_every = 2
     m = SubmapManager(cfg)
-    sids = [m.add_keyframe(Keyframe(i, _frame(i, _pose(0.01 * i)), _pose(0.01 * i)))["submap"] for i in range(5)]
+    sids = [m.add_keyframe(Keyframe(i, _frame(i, _pose(0.01 * i)), _pose(0.01 * i))).submap for i in range(5)]
     assert sids == [0, 0, 1, 1, 2]
 
 
@@ -70,11 +73,19 @@ def test_loop_stage1_moves_submap_with_anchor_and_schedules_finetune():
     upd = PoseUpdate(PoseUpdateKind.LOOP, 10, {0: shift @ p0, 1: shift @ p1 @ se3.make(np.eye(3), np.array([0.05, 0, 0]))})
     rec = m.update_poses(upd)
     np.testing.assert_allclose(m.submaps[0].pose, shift @ before)
-    assert rec["stage1_ms"] < 50 and rec["ft_submaps"] == 1
-    assert m.stats()["ft_pending_iters"] > 0
+    assert isinstance(rec, PoseUpdateReport) and rec.kind is PoseUpdateKind.LOOP and rec.frame == 10
+    assert rec.stage1_ms < 50 and rec.ft_submaps == 1 and rec.ft_iters_scheduled > 0
+    assert rec.max_rel_change_m == pytest.approx(0.05, abs=1e-6)
+    assert m.stats().ft_pending_iters > 0
     m.finish()
-    assert m.stats()["ft_pending_iters"] == 0
-    assert stages == ["before", "adjusted", "finetuned"]
+    st = m.stats()
+    assert st.ft_pending_iters == 0 and st.ft_iters == rec.ft_iters_scheduled
+    assert stages == [LoopStage.BEFORE, LoopStage.ADJUSTED, LoopStage.FINETUNED]
+    (ev,) = st.loop_events  # the loop log gains the stage-2 fields once fine-tuning ran
+    assert ev.stage2_done_at_keyframe == 2 and ev.stage2_s >= 0
+    assert list(ev.as_record()) == ["kind", "frame", "stage1_ms", "ft_submaps", "ft_iters_scheduled",
+                                    "max_rel_change_m", "stage2_s", "stage2_done_at_keyframe"]
+    assert ev.as_record()["kind"] == "loop"
 
 
 def test_no_adjust_keeps_old_poses_and_no_ft_schedules_nothing():
@@ -85,7 +96,21 @@ def test_no_adjust_keeps_old_poses_and_no_ft_schedules_nothing():
         shift = se3.make(np.eye(3), np.array([0.5, 0.0, 0.0]))
         m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, 5, {0: shift @ p0}))
         assert np.allclose(m.submaps[0].pose, shift @ p0) is moves
-        assert m.stats()["ft_pending_iters"] == 0
+        assert m.stats().ft_pending_iters == 0
+
+
+def test_keyframe_without_depth_is_skipped_and_local_ba_reports_applied():
+    m = SubmapManager(_cfg())
+    p0 = _pose(0.0)
+    blank = Frame(0, 0.0, np.zeros((24, 32, 3), np.uint8), np.zeros((24, 32), np.float32), K, p0)
+    r = m.add_keyframe(Keyframe(0, blank, p0))
+    assert r == KeyframeReport(skipped="no valid depth") and r.iters == 0 and np.isnan(r.loss_first)
+    r = m.add_keyframe(Keyframe(1, _frame(1, p0), p0))
+    assert r.skipped is None and r.iters == 2 and r.loss_first == r.losses[0] and r.loss_last == r.losses[-1]
+    u = m.update_poses(PoseUpdate(PoseUpdateKind.LOCAL_BA, 3, {1: _pose(0.01), 9: _pose(0.0)}))
+    assert u == PoseUpdateReport(PoseUpdateKind.LOCAL_BA, applied=1)
+    assert u.as_record() == {"kind": "local_ba", "applied": 1}
+    assert m.stats().loop_events == ()  # local BA is not a loop
 
 
 def test_render_fuses_submaps_and_reports_index():
@@ -156,16 +181,16 @@ def test_recorded_orbslam3_loop_replayed_through_manager():
         cov = {} if k % chunk == 0 else {ids[k - 1]: 0.9}
         m.add_keyframe(Keyframe(i, _frame(i, T), T, cov))
     groups = [ids[a:a + chunk] for a in range(0, len(ids), chunk)]
-    assert m.stats()["n_submaps"] == len(groups)
+    assert m.stats().n_submaps == len(groups)
     poses_after = dict(zip(ids, after))
     rec = m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, int(ev["frame"]), poses_after))
-    assert rec["stage1_ms"] < 50
+    assert rec.stage1_ms < 50
     expect_ft = 0
     for sid, g in enumerate(groups):
         np.testing.assert_allclose(m.submaps[sid].pose, poses_after[g[0]], atol=1e-9)
         A0, A1 = before[ids.index(g[0])], poses_after[g[0]]
         moved = [relative_change(se3.inv(A0) @ before[ids.index(i)], se3.inv(A1) @ poses_after[i]) for i in g]
         expect_ft += any(c.trans_m > cfg.submaps.ft_threshold_m or c.rot_deg > cfg.submaps.ft_threshold_deg for c in moved)
-    assert rec["ft_submaps"] == expect_ft > 0  # the recorded loop bends the trajectory inside sub-maps
+    assert rec.ft_submaps == expect_ft > 0  # the recorded loop bends the trajectory inside sub-maps
     m.finish()
-    assert m.stats()["ft_pending_iters"] == 0 and stages == ["before", "adjusted", "finetuned"]
+    assert m.stats().ft_pending_iters == 0 and stages == [LoopStage.BEFORE, LoopStage.ADJUSTED, LoopStage.FINETUNED]

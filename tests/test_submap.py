@@ -49,8 +49,8 @@ def test_training_reduces_loss_and_depth_error():
     c2w = pose(0.0, 0.01, 0.0)  # inside the keyframes' views
     e0, _ = depth_err(sm, c2w)
     st = sm.train(120)
-    assert len(st["loss"]) == 120 and len(st["ms"]) == 120
-    assert np.mean(st["loss"][-10:]) < 0.5 * np.mean(st["loss"][:5])
+    assert len(st.losses) == 120 and len(st.iter_ms) == 120 and len(st.samples_per_ray) == 120
+    assert np.mean(st.losses[-10:]) < 0.5 * np.mean(st.losses[:5])
     e1, r = depth_err(sm, c2w)
     assert e1 < 0.5 * e0 and e1 < 0.01
     assert (r.uncertainty <= 0.25 + 1e-6).all() and r.rgb.shape == (K.height, K.width, 3)
@@ -83,7 +83,7 @@ def test_set_keyframe_pose_and_window():
     w = sm.default_window()
     assert w[-1] == 2 and len(w) == 3
     st = sm.train(2, window_ids=[0])
-    assert st["window"] == [0]
+    assert st.window == (0,)
 
 
 def test_octree_mapper_protocol():
@@ -96,11 +96,12 @@ def test_octree_mapper_protocol():
     m = OctreeMapper(cfg)
     for i, c2w in enumerate([pose(), pose(0.05, 0.0, 0.05)]):
         st = m.add_keyframe(Keyframe(i, plane_frame(i, c2w), c2w))
-        assert st["iters"] == 3 and {"loss_first", "loss_last", "losses", "iter_ms"} <= set(st)
-        assert st["submap"] == 0
-    assert m.update_poses(PoseUpdate(PoseUpdateKind.LOCAL_BA, 1, {1: pose(0.06, 0.0, 0.05), 7: pose()}))["applied"] == 1
+        assert st.iters == 3 and len(st.losses) == len(st.iter_ms) == 3
+        assert (st.loss_first, st.loss_last) == (st.losses[0], st.losses[-1])
+        assert st.submap == 0 and st.new_submap == (i == 0)
+    assert m.update_poses(PoseUpdate(PoseUpdateKind.LOCAL_BA, 1, {1: pose(0.06, 0.0, 0.05), 7: pose()})).applied == 1
     m.finish()
-    assert m.stats()["mapping_iters"] == 26 and m.stats()["n_submaps"] == 1
+    assert m.stats().mapping_iters == 26 and m.stats().n_submaps == 1
     r = m.render(pose(), K)
     assert r.depth.shape == (K.height, K.width)
     assert m.memory_bytes() > 0

@@ -8,6 +8,7 @@ import pytest
 from ngel.config import ConfigError, TsdfConfig
 from ngel.geometry import se3
 from ngel.mapping.base import MapperContext, MapperInput
+from ngel.mapping.reports import FrameReport
 from ngel.mapping.tsdf import TsdfMapper
 from ngel.slam import Slam
 from ngel.tracking.gt import GTTracker
@@ -44,7 +45,7 @@ def test_plane_renders_at_its_depth_and_mesh_lies_on_it():
     mesh = m.extract_mesh()
     assert mesh is not None and len(mesh.faces) > 100
     assert abs(float(np.median(mesh.vertices[:, 2])) - PLANE_Z) < 0.01
-    n_blocks = m.stats()["n_blocks"]
+    n_blocks = m.stats().n_blocks
     assert n_blocks > 0 and m.memory_bytes() == n_blocks * (8 ** 3 * 20 + 12)
 
 
@@ -52,8 +53,8 @@ def test_empty_map_renders_nothing_and_has_no_mesh():
     m = _mapper()
     r = m.render(_pose(0.0), K)
     assert not r.depth.any() and np.all(r.uncertainty == 0.25) and m.extract_mesh() is None
-    assert m.add_frame(Frame(0, 0.0, np.zeros((60, 80, 3), np.uint8), np.zeros((60, 80), np.float32), K), _pose(0))[
-        "integrated"] == 0
+    assert m.add_frame(Frame(0, 0.0, np.zeros((60, 80, 3), np.uint8), np.zeros((60, 80), np.float32), K),
+                       _pose(0)) == FrameReport(integrated=False, skipped="no valid depth")
 
 
 @pytest.mark.parametrize("mode,expected", [("every_frame", 6), ("keyframes", 2)])

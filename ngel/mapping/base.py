@@ -8,11 +8,12 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from ngel.mapping.reports import FrameReport, KeyframeReport, LoopStage, MapperStats, PoseUpdateReport
 from ngel.types import Frame, Intrinsics, Keyframe, Mesh, PoseUpdate, RenderOutput
 
-LoopHook = Callable[[str, PoseUpdate, Any], None]
-"""Called by a mapper at each loop-closing stage with (stage: before|adjusted|finetuned, the loop's
-pose update, the mapper itself so that the hook can render it). Runs on the mapping thread."""
+LoopHook = Callable[[LoopStage, PoseUpdate, Any], None]
+"""Called by a mapper at each loop-closing stage with (stage: LoopStage.BEFORE|ADJUSTED|FINETUNED, the
+loop's pose update, the mapper itself so that the hook can render it). Runs on the mapping thread."""
 
 
 @dataclass(frozen=True)
@@ -38,16 +39,16 @@ class MapperInput(enum.Enum):
 class Mapper(Protocol):
     inputs: MapperInput
 
-    def add_keyframe(self, kf: Keyframe) -> dict:
-        """Integrate a keyframe (lock-step: trains synchronously). Returns stats, e.g. {'iters': n, 'loss_first': .., 'loss_last': ..}."""
+    def add_keyframe(self, kf: Keyframe) -> KeyframeReport:
+        """Integrate a keyframe (lock-step: trains synchronously)."""
         ...
 
-    def add_frame(self, frame: Frame, pose: np.ndarray) -> dict:
+    def add_frame(self, frame: Frame, pose: np.ndarray) -> FrameReport:
         """Only when ``inputs is MapperInput.FRAMES``: integrate a tracked frame at its camera-to-world
-        ``pose`` (as tracked, world frame, metres). Returns stats."""
+        ``pose`` (as tracked, world frame, metres)."""
         ...
 
-    def update_poses(self, update: PoseUpdate) -> dict:
+    def update_poses(self, update: PoseUpdate) -> PoseUpdateReport:
         """Apply keyframe pose changes (loop closure: adjust sub-maps, schedule fine-tuning)."""
         ...
 
@@ -63,4 +64,4 @@ class Mapper(Protocol):
 
     def memory_bytes(self) -> int: ...
 
-    def stats(self) -> dict: ...
+    def stats(self) -> MapperStats: ...

@@ -21,6 +21,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from ngel.geometry.camera import backproject, transform_points
+from ngel.mapping.reports import SelectionMethod
 from ngel.types import Keyframe
 
 
@@ -34,7 +35,7 @@ class _Scorable(Protocol):
 class Selection:
     submap: int | None  # index of the chosen sub-map, None = start a new one
     scores: tuple[float, ...]  # per existing sub-map
-    method: str  # "covisibility" | "overlap" | "none"
+    method: SelectionMethod
 
 
 def keyframe_points_world(kf: Keyframe, max_points: int = 4000) -> np.ndarray:
@@ -52,14 +53,14 @@ def covisibility_scores(kf: Keyframe, submap_kf_ids: Sequence[Sequence[int]]) ->
 
 def select(kf: Keyframe, submaps: Sequence[_Scorable], threshold: float) -> Selection:
     if not submaps:
-        return Selection(None, (), "none")
+        return Selection(None, (), SelectionMethod.NONE)
     if kf.covisible:
         scores = covisibility_scores(kf, [s.keyframe_ids for s in submaps])
-        method = "covisibility"
+        method = SelectionMethod.COVISIBILITY
     else:
         pts = keyframe_points_world(kf)
         scores = [float(s.anchor_covisibility(pts)) if len(pts) else 0.0 for s in submaps]
-        method = "anchor-covisibility"
+        method = SelectionMethod.ANCHOR_COVISIBILITY
     best = int(np.argmax(scores))
     chosen = best if scores[best] >= threshold else None
     return Selection(chosen, tuple(scores), method)

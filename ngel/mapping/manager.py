@@ -14,6 +14,7 @@ Behaviour switches (``MapperConfig.variant``; the harness's ablations set them b
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 import numpy as np
 import torch
@@ -23,6 +24,7 @@ from ngel.mapping.base import MapperContext, MapperInput
 from ngel.geometry import se3
 from ngel.mapping import local_map_selection as lms
 from ngel.mapping.loop_closing import needs_finetune, relative_change
+from ngel.mapping.reports import KeyframeReport, LoopStage, MapperStats, PoseUpdateReport
 from ngel.mapping.submap import SubMap
 from ngel.render.fusion import fuse_by_anchor_distance, fuse_min_uncertainty
 from ngel.types import Intrinsics, Keyframe, Mesh, PoseUpdate, PoseUpdateKind, RenderOutput
@@ -57,8 +59,9 @@ class SubmapManager:
         self.n_keyframes = 0
         self.iter_ms: list[float] = []
         self.ft_iters_done = 0
-        self.loop_log: list[dict] = []
-        self.selection_log: list[tuple[int, int, str, tuple[float, ...]]] = []
+        self.loop_log: list[PoseUpdateReport] = []
+        self._t_stage1_end: list[float | None] = []  # perf_counter at the end of each loop log entry's stage 1
+        self.selection_log: list[tuple[int, int, lms.SelectionMethod, tuple[float, ...]]] = []
         self.loop_hook = ctx.loop_hook
         self._pending_loop: PoseUpdate | None = None
         self._aabb_cache: dict[int, tuple[int, np.ndarray]] = {}
@@ -101,9 +104,9 @@ class SubmapManager:
         return len(self.submaps) - 1
 
     # ------------------------------------------------------------------ Mapper protocol
-    def add_keyframe(self, kf: Keyframe) -> dict:
+    def add_keyframe(self, kf: Keyframe) -> KeyframeReport:
         if not bool((kf.frame.depth > 0).any()):  # nothing to integrate (e.g. camera blackout)
-            return {"iters": 0, "losses": [], "iter_ms": [], "skipped": "no valid depth"}
+            return KeyframeReport(skipped="no valid depth")
         sid = self._choose(kf)
         created = sid is None
         if sid is None:
@@ -114,14 +117,11 @@ class SubmapManager:
         self.kf_submap[kf.kf_id] = sid
         self.n_keyframes += 1
         st = sm.train(self.cfg.train.iters_per_keyframe)
-        self.iter_ms += st["ms"]
+        self.iter_ms += st.iter_ms
         ft = self._finetune(self.cfg.submaps.ft_iters_per_step)
-        losses = st["loss"]
-        return {"iters": len(losses), "losses": losses, "iter_ms": st["ms"], "submap": sid, "new_submap": created,
-                "loss_first": losses[0] if losses else float("nan"), "loss_last": losses[-1] if losses else float("nan"),
-                "ft_iters": ft}
+        return KeyframeReport(st.losses, st.iter_ms, submap=sid, new_submap=created, ft_iters=ft)
 
-    def update_poses(self, update: PoseUpdate) -> dict:
+    def update_poses(self, update: PoseUpdate) -> PoseUpdateReport:
         for kid in update.removed:
             sid = self.kf_submap.pop(kid, None)
             if sid is not None and kid != self.anchors[sid]:
@@ -130,11 +130,11 @@ class SubmapManager:
             return self._local_ba(update)
         return self._loop(update)
 
-    def _local_ba(self, update: PoseUpdate) -> dict:
+    def _local_ba(self, update: PoseUpdate) -> PoseUpdateReport:
         """Small refinements: anchors follow their keyframe, keyframe poses are refreshed; no
         fine-tuning is scheduled (the ongoing training uses the refined poses)."""
         if not self.variant.adjust:
-            return {"kind": "local_ba", "applied": 0}
+            return PoseUpdateReport(PoseUpdateKind.LOCAL_BA, applied=0)
         n = 0
         for sid, sm in enumerate(self.submaps):
             if self.anchors[sid] in update.poses:
@@ -144,15 +144,16 @@ class SubmapManager:
             if sid is not None:
                 self.submaps[sid].set_keyframe_pose(kid, T, grow=False)
                 n += 1
-        return {"kind": "local_ba", "applied": n}
+        return PoseUpdateReport(PoseUpdateKind.LOCAL_BA, applied=n)
 
-    def _loop(self, update: PoseUpdate) -> dict:
+    def _loop(self, update: PoseUpdate) -> PoseUpdateReport:
         frame = update.frame_index
         if self.loop_hook is not None:
-            self.loop_hook("before", update, self)
+            self.loop_hook(LoopStage.BEFORE, update, self)
         if not self.variant.adjust:
-            rec = {"kind": update.kind.value, "frame": frame, "stage1_ms": 0.0, "ft_submaps": 0}
+            rec = PoseUpdateReport(update.kind, frame, stage1_ms=0.0, ft_submaps=0)
             self.loop_log.append(rec)
+            self._t_stage1_end.append(None)
             return rec
         t0 = time.perf_counter()
         for sid, sm in enumerate(self.submaps):  # stage 1: sub-map adjustment
@@ -161,7 +162,7 @@ class SubmapManager:
                 sm.pose = T
         stage1_ms = (time.perf_counter() - t0) * 1e3
         if self.loop_hook is not None:
-            self.loop_hook("adjusted", update, self)
+            self.loop_hook(LoopStage.ADJUSTED, update, self)
         changed: dict[int, list] = {}
         for kid, T in update.poses.items():
             sid = self.kf_submap.get(kid)
@@ -179,15 +180,15 @@ class SubmapManager:
                     n_kf = len(self.submaps[sid].keyframe_ids)
                     self.ft_pending[sid] = self.ft_pending.get(sid, 0) + sc.ft_iters_per_keyframe * n_kf
                     ft.append(sid)
-        rec = {"kind": update.kind.value, "frame": frame, "stage1_ms": stage1_ms, "ft_submaps": len(ft),
-               "ft_iters_scheduled": int(sum(self.ft_pending.values())),
-               "max_rel_change_m": max((c.trans_m for ch in changed.values() for c in ch), default=0.0),
-               "t_stage1_end": time.perf_counter()}
+        rec = PoseUpdateReport(update.kind, frame, stage1_ms=stage1_ms, ft_submaps=len(ft),
+                               ft_iters_scheduled=int(sum(self.ft_pending.values())),
+                               max_rel_change_m=max((c.trans_m for ch in changed.values() for c in ch), default=0.0))
         self.loop_log.append(rec)
+        self._t_stage1_end.append(time.perf_counter())
         self._pending_loop = update if ft else None
         if not ft and self.loop_hook is not None and self.variant.finetune:
-            self.loop_hook("finetuned", update, self)
-        return {k: v for k, v in rec.items() if k != "t_stage1_end"}
+            self.loop_hook(LoopStage.FINETUNED, update, self)
+        return rec
 
     def _finetune(self, budget: int) -> int:
         """Up to ``budget`` fine-tuning iterations over pending sub-maps (oldest request first),
@@ -197,7 +198,7 @@ class SubmapManager:
             sid = next(iter(self.ft_pending))
             n = min(self.ft_pending[sid], budget - done, 10)
             st = self.submaps[sid].train(n, window_ids=self.submaps[sid].keyframe_ids)
-            self.iter_ms += st["ms"]
+            self.iter_ms += st.iter_ms
             done += n
             self.ft_pending[sid] -= n
             if self.ft_pending[sid] <= 0:
@@ -205,10 +206,13 @@ class SubmapManager:
         self.ft_iters_done += done
         if done and not self.ft_pending and self.loop_log:
             rec = self.loop_log[-1]
-            rec.setdefault("stage2_s", time.perf_counter() - rec.get("t_stage1_end", time.perf_counter()))
-            rec.setdefault("stage2_done_at_keyframe", self.n_keyframes)
+            if rec.stage2_s is None:
+                t1 = self._t_stage1_end[-1]
+                now = time.perf_counter()
+                self.loop_log[-1] = dataclasses.replace(rec, stage2_s=now - (now if t1 is None else t1),
+                                                        stage2_done_at_keyframe=self.n_keyframes)
             if self.loop_hook is not None and self._pending_loop is not None:
-                self.loop_hook("finetuned", self._pending_loop, self)
+                self.loop_hook(LoopStage.FINETUNED, self._pending_loop, self)
                 self._pending_loop = None
         return done
 
@@ -219,7 +223,7 @@ class SubmapManager:
         if extra > 0:
             for sm in self.submaps:
                 st = sm.train(extra, window_ids=sm.keyframe_ids)
-                self.iter_ms += st["ms"]
+                self.iter_ms += st.iter_ms
 
     # ------------------------------------------------------------------ rendering / mesh
     def _aabb_world(self, sid: int) -> np.ndarray:
@@ -317,14 +321,14 @@ class SubmapManager:
     def memory_bytes(self) -> int:
         return int(sum(sm.memory_bytes() for sm in self.submaps))
 
-    def stats(self) -> dict:
+    def stats(self) -> MapperStats:
         ms = np.asarray(self.iter_ms)
-        return {
-            "n_submaps": len(self.submaps),
-            "n_voxels": int(sum(sm.octree.n_voxels for sm in self.submaps)),
-            "mapping_iters": int(len(ms)),
-            "mapping_ms_per_iter": float(np.median(ms)) if len(ms) else 0.0,
-            "ft_iters": int(self.ft_iters_done),
-            "ft_pending_iters": int(sum(self.ft_pending.values())),
-            "loop_events": [{k: v for k, v in r.items() if k != "t_stage1_end"} for r in self.loop_log],
-        }
+        return MapperStats(
+            n_submaps=len(self.submaps),
+            n_voxels=int(sum(sm.octree.n_voxels for sm in self.submaps)),
+            mapping_iters=int(len(ms)),
+            mapping_ms_per_iter=float(np.median(ms)) if len(ms) else 0.0,
+            ft_iters=int(self.ft_iters_done),
+            ft_pending_iters=int(sum(self.ft_pending.values())),
+            loop_events=tuple(self.loop_log),
+        )

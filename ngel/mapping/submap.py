@@ -20,6 +20,7 @@ from ngel.geometry import se3
 from ngel.geometry.camera import backproject
 from ngel.mapping.decoders import Decoders
 from ngel.mapping.losses import mapping_loss
+from ngel.mapping.reports import TrainStats, TrainStepStats
 from ngel.octree.features import CornerFeatures
 from ngel.octree.octree import Octree
 from ngel.render.sampling import PackedSamples, VoxelHits, sample_in_voxels, traverse, traverse_window
@@ -320,7 +321,7 @@ class SubMap:
         return render_packed_skip(occ0, t, ray_id, hits.n_rays, keep, occ_k, rgb_k), int(keep.numel())
 
     # ------------------------------------------------------------------ training
-    def train_step(self, batch: RayBatch) -> dict:
+    def train_step(self, batch: RayBatch) -> TrainStepStats:
         """One iteration: trace + render + loss + backward + Adam step. Returns stats."""
         opt = self._optimizer()
         samples = self._trace(batch.origins, batch.dirs, batch.depth, jitter=True)
@@ -331,29 +332,26 @@ class SubMap:
         opt.step()
         self.n_iters += 1
         n = max(1, batch.origins.shape[0])
-        return {"loss": float(loss.detach()), "samples_per_ray": samples.n_samples / n,
-                "grad_samples_per_ray": n_grad / n, **parts}
+        return TrainStepStats(float(loss.detach()), parts["color"], parts["depth"], samples.n_samples / n, n_grad / n)
 
-    def train(self, iters: int, window_ids: list[int] | None = None, n_rays: int | None = None) -> dict:
+    def train(self, iters: int, window_ids: list[int] | None = None, n_rays: int | None = None) -> TrainStats:
         """``iters`` iterations on ``n_rays`` (default TrainConfig.rays_per_iter) rays per iteration
-        from the window (default :meth:`default_window`). Returns {'loss': [...], 'ms': [...],
-        'samples_per_ray': [...] (traced), 'grad_samples_per_ray': [...] (decoded with gradient),
-        'window': ids}."""
+        from the window (default :meth:`default_window`)."""
         window = list(window_ids) if window_ids is not None else self.default_window()
         n_rays = n_rays or self.train_cfg.rays_per_iter
         losses, ms, spr, gspr = [], [], [], []
         if not window or iters <= 0:
-            return {"loss": losses, "ms": ms, "samples_per_ray": spr, "grad_samples_per_ray": gspr, "window": window}
+            return TrainStats(window=tuple(window))
         for _ in range(iters):
             t0 = time.perf_counter()
             st = self.train_step(self.sample_rays(window, n_rays))
             ms.append((time.perf_counter() - t0) * 1e3)
-            losses.append(st["loss"])
-            spr.append(st["samples_per_ray"])
-            gspr.append(st["grad_samples_per_ray"])
+            losses.append(st.loss)
+            spr.append(st.samples_per_ray)
+            gspr.append(st.grad_samples_per_ray)
         self.loss_log += losses
         self.samples_per_ray_log += spr
-        return {"loss": losses, "ms": ms, "samples_per_ray": spr, "grad_samples_per_ray": gspr, "window": window}
+        return TrainStats(tuple(losses), tuple(ms), tuple(spr), tuple(gspr), tuple(window))
 
     # ------------------------------------------------------------------ rendering
     @torch.no_grad()

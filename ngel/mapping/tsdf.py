@@ -13,16 +13,31 @@ move what it already integrated without de-integration, which this baseline does
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ngel.config import ConfigError, MapperConfig, TsdfConfig
 from ngel.geometry import se3
 from ngel.mapping.base import MapperContext, MapperInput
+from ngel.mapping.reports import FrameReport, KeyframeReport, MapperStats, PoseUpdateReport
 from ngel.types import Frame, Intrinsics, Keyframe, Mesh, PoseUpdate, RenderOutput
 
 INTEGRATE = ("every_frame", "keyframes")
 _VOXEL_BYTES = 4 + 4 + 3 * 4  # float32 tsdf, weight, colour
 _KEY_BYTES = 3 * 4  # int32 block coordinate
+
+
+@dataclass(frozen=True)
+class TsdfStats(MapperStats):
+    """``TsdfMapper.stats``: frames integrated, allocated voxel blocks, voxel size [m], median
+    integration time [ms], pose updates received and not applied."""
+
+    n_integrated: int = 0
+    n_blocks: int = 0
+    tsdf_voxel_size_m: float = 0.0
+    integrate_ms_p50: float = 0.0
+    pose_updates_ignored: int = 0
 
 
 class TsdfMapper:
@@ -65,11 +80,11 @@ class TsdfMapper:
         hm = self.grid.hashmap()
         return hm.key_tensor()[hm.active_buf_indices().to(self._o3c.int64)]
 
-    def _integrate(self, frame: Frame, c2w: np.ndarray) -> dict:
+    def _integrate(self, frame: Frame, c2w: np.ndarray) -> FrameReport:
         import time
 
         if not bool((frame.depth > 0).any()):
-            return {"integrated": 0, "skipped": "no valid depth"}
+            return FrameReport(integrated=False, skipped="no valid depth")
         t0 = time.perf_counter()
         o3d, o3c, c = self._o3d, self._o3c, self.cfg
         depth = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(frame.depth, np.float32), device=self._dev))
@@ -87,20 +102,20 @@ class TsdfMapper:
             raise MapMemoryError(f"frame {frame.index}: TSDF would use {used / 1e6:.1f} MB, over the cap of "
                                  f"{self.memory_cap_bytes / 1e6:.1f} MB (voxel_size {c.voxel_size} m); use a "
                                  f"coarser mapper.tsdf.voxel_size or raise memory_cap_mb")
-        return {"integrated": 1}
+        return FrameReport(integrated=True)
 
     # ------------------------------------------------------------------ Mapper protocol
-    def add_frame(self, frame: Frame, pose: np.ndarray) -> dict:
+    def add_frame(self, frame: Frame, pose: np.ndarray) -> FrameReport:
         return self._integrate(frame, pose)
 
-    def add_keyframe(self, kf: Keyframe) -> dict:
+    def add_keyframe(self, kf: Keyframe) -> KeyframeReport:
         if self.inputs is MapperInput.FRAMES:  # already integrated as a frame
-            return {"iters": 0}
-        return {"iters": 0, **self._integrate(kf.frame, kf.pose)}
+            return KeyframeReport()
+        return KeyframeReport(skipped=self._integrate(kf.frame, kf.pose).skipped)
 
-    def update_poses(self, update: PoseUpdate) -> dict:
+    def update_poses(self, update: PoseUpdate) -> PoseUpdateReport:
         self.n_pose_updates_ignored += 1
-        return {"kind": update.kind.value, "applied": 0}
+        return PoseUpdateReport(update.kind, applied=0)
 
     def finish(self) -> None:
         pass
@@ -138,11 +153,12 @@ class TsdfMapper:
         n = int(self.grid.hashmap().size())
         return n * (self.cfg.block_resolution ** 3 * _VOXEL_BYTES + _KEY_BYTES)
 
-    def stats(self) -> dict:
+    def stats(self) -> TsdfStats:
         ms = np.asarray(self.integrate_ms)
-        return {"n_integrated": self.n_integrated, "n_blocks": int(self.grid.hashmap().size()),
-                "tsdf_voxel_size_m": self.cfg.voxel_size, "integrate_ms_p50": float(np.median(ms)) if len(ms) else 0.0,
-                "pose_updates_ignored": self.n_pose_updates_ignored}
+        return TsdfStats(n_integrated=self.n_integrated, n_blocks=int(self.grid.hashmap().size()),
+                         tsdf_voxel_size_m=self.cfg.voxel_size,
+                         integrate_ms_p50=float(np.median(ms)) if len(ms) else 0.0,
+                         pose_updates_ignored=self.n_pose_updates_ignored)
 
     # the grid is an Open3D object: a checkpoint stores it as Open3D's own .npz and loads it back
     def __getstate__(self) -> dict:
