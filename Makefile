@@ -10,7 +10,7 @@ APT_PKGS := libusb-1.0-0 libgl1 libegl1 libopengl0 libsm6 libice6 libx11-6 libxe
 TEST_APT_PKGS := chromium
 BENCH := $(BIN)/bench
 
-.PHONY: setup apt apt-test venv assets bench test test-fast table-replica table-tum table-scannet table-runtime \
+.PHONY: setup apt apt-test venv assets bench lint test test-fast table-replica table-tum table-scannet table-runtime \
         table-ablation-ft table-compare tables perf clean
 
 setup: apt $(VENV)/.installed assets
@@ -41,7 +41,12 @@ bench: setup
 	$(BENCH) run --overwrite --scene synthetic/default --tracker gt --mapper octree --out results/bench/synthetic_default
 	$(BENCH) figure mesh results/bench/synthetic_default
 
-test: setup apt-test
+# ruff and mypy (configured in pyproject.toml) before the tests
+lint: setup
+	$(BIN)/ruff check ngel bench tests datasets
+	$(BIN)/mypy
+
+test: setup apt-test lint
 	$(BIN)/python -m pytest -q
 
 test-fast: setup
