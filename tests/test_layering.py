@@ -1,7 +1,8 @@
 """Import layering, checked on the source (ast): the core (``ngel``) never imports the harness
 (``bench``); harness libraries never import the CLI layer (``bench.cli``, ``bench.commands``); no
 import cycles among the project's modules. Every import counts: module level, inside functions,
-and under ``if TYPE_CHECKING`` (a type-only import is still a dependency)."""
+and under ``if TYPE_CHECKING`` (a type-only import is still a dependency). Also: no function over 80
+lines and no class over 200 lines in the core, except the listed ones."""
 from __future__ import annotations
 
 import ast
@@ -118,3 +119,41 @@ def test_no_import_cycles():
     # a module taking a name from its own package's __init__ (which imports it) is not a cycle of concepts
     g = {m: {d for d in deps if not (m.startswith(d + ".") and d in _modules())} for m, deps in _graph().items()}
     assert _cycles(g) == []
+
+
+# Size limits in the core (lines from ``def``/``class`` to its last line, docstring included). Each
+# exception says why it stands; the test fails on a new violation and on an exception that is no
+# longer one (so this list stays true).
+MAX_FUNCTION_LINES, MAX_CLASS_LINES = 80, 200
+SIZE_EXCEPTIONS = {
+    "ngel/mapping/submap.py::SubMap": "storage, sampling, training, rendering and meshing of one sub-map; "
+                                      "the split along the paper's concepts is issue #12's next phase (open)",
+    "ngel/mapping/manager.py::SubmapManager": "selection, loop stages, fine-tune scheduling, mesh merge and view "
+                                              "windows; moving scheduling to loop_closing.py and mesh merge to "
+                                              "mesh.py is issue #12's next phase (open)",
+    "ngel/tracking/orbslam3.py::OrbSlam3Tracker": "adapter over the binding's lifecycle (keyframe book-keeping, pose "
+                                                  "updates, map generations, trajectory export); not split yet (open)",
+    "ngel/tracking/vocab.py::train_vocabulary": "DBoW2's hierarchical k-majority clustering as one documented "
+                                                "loop, kept line-for-line comparable with DBoW2 (open)",
+    "ngel/tracking/vocab.py::validate_vocab_file": "one check per ORB-SLAM3 reader rule, each with its own "
+                                                   "one-line message; splitting scatters the rule list (open)",
+}
+
+
+def _oversized() -> dict[str, int]:
+    out = {}
+    for p in sorted((ROOT / "ngel").rglob("*.py")):
+        for node in ast.walk(ast.parse(p.read_text(), filename=str(p))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > (MAX_CLASS_LINES if isinstance(node, ast.ClassDef) else MAX_FUNCTION_LINES):
+                    out[f"{p.relative_to(ROOT).as_posix()}::{node.name}"] = n
+    return out
+
+
+def test_core_function_and_class_sizes():
+    big = _oversized()
+    new = {k: v for k, v in big.items() if k not in SIZE_EXCEPTIONS}
+    assert not new, f"over {MAX_FUNCTION_LINES} lines (function) / {MAX_CLASS_LINES} (class): {new}"
+    stale = sorted(set(SIZE_EXCEPTIONS) - set(big))
+    assert not stale, f"no longer oversized, remove from SIZE_EXCEPTIONS: {stale}"
