@@ -43,7 +43,7 @@ bench: setup
 
 # ruff and mypy (configured in pyproject.toml) before the tests
 lint: setup
-	$(BIN)/ruff check ngel bench tests datasets
+	$(BIN)/ruff check .
 	$(BIN)/mypy
 
 test: setup apt-test lint
