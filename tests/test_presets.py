@@ -6,7 +6,7 @@ low resolution on CPU: synthetic presets on a tiny generated sequence (their tra
 loop settings kept; a drift correction is moved inside the few frames so loop closing runs), real
 datasets found on disk with the GT tracker (ORB-SLAM3 needs more than a few thumbnail frames; it has
 its own tests in test_orbslam3.py). A real-dataset preset whose folder is absent must make
-``bench run`` fail with exit 2 and one line naming the missing folder, leaving only a failed summary.
+``bench run`` fail with exit 2 and one line naming the missing folder, leaving no run folder.
 """
 from pathlib import Path
 
@@ -83,8 +83,7 @@ def test_real_preset_runs_reduced_or_names_missing_folder(scene, tmp_path, capsy
         rc = bench_main(["run", "--scene", scene, "--frames", "2", "--quiet", "--out", str(tmp_path / "run")])
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1 and str(folder) in err[0], err
-        # the run folder holds a failed summary record and no metrics (bench/runfolder.py contract)
-        assert runfolder.read_summary(tmp_path / "run") == {"status": "failed", "error": f"{folder}: no such dataset folder"}
+        assert not (tmp_path / "run").exists()  # the sequence is checked before --out is touched
         return
     cfg = _reduced(scene, **{"dataset.frames": REAL_FRAMES, "dataset.resize_width": 80, "tracker.kind": "gt",
                              "tracker.keyframe_every": 1})
