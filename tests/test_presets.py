@@ -16,8 +16,9 @@ from bench import runfolder
 from bench.cli import main as bench_main
 from bench.loaders import KINDS, resolve_path
 from bench.runner import run
-from bench.runspec import CHOICES, run_config
+from bench.runspec import run_config
 from bench.scenes import CONFIGS
+from ngel import registry
 from ngel.config import dump_yaml, load_config, to_dict
 
 PRESETS = sorted(f"{p.parent.name}/{p.stem}" for p in CONFIGS.glob("*/*.yaml") if p.stem != p.parent.name)
@@ -45,7 +46,8 @@ def test_preset_loads_and_validates(scene, tmp_path):
     cfg = run_config({"scene": scene})
     assert cfg.name == scene
     assert cfg.dataset.kind in KINDS and cfg.dataset.path
-    assert cfg.tracker.kind in CHOICES["tracker"] and cfg.mapper.kind in CHOICES["mapper"]
+    assert cfg.tracker.kind in registry.TRACKERS.builtin_names() and cfg.mapper.kind in registry.MAPPERS.builtin_names()
+    registry.check(cfg)  # the components resolve and their settings validate
     (tmp_path / "c.yaml").write_text(dump_yaml(cfg))
     assert to_dict(load_config(tmp_path / "c.yaml")) == to_dict(cfg)
 

@@ -1,11 +1,14 @@
-"""Slam facade (ngel/slam.py): message order, threaded mode (tracking does not wait for mapping,
-``finish`` drains the queue, an exception in the mapping thread surfaces to the caller)."""
+"""Slam facade (ngel/slam.py): message order (per-frame mappers too), threaded mode (tracking does
+not wait for mapping, ``finish`` drains the queue, ``abort`` drops it, an exception in the mapping
+thread surfaces to the caller)."""
 import threading
+import time
 
 import numpy as np
 import pytest
 
-from ngel.mapping.reports import KeyframeReport, MapperStats, PoseUpdateReport
+from ngel.mapping.base import MapperInput
+from ngel.mapping.reports import FrameReport, KeyframeReport, MapperStats, PoseUpdateReport
 from ngel.slam import MapEvent, Slam
 from ngel.types import Frame, Intrinsics, Keyframe, PoseUpdate, PoseUpdateKind, TrackingState, TrackResult
 
@@ -40,7 +43,9 @@ class RecordingMapper:
     """Records what it receives (and on which thread); ``gate`` blocks the first keyframe until set;
     ``fail_at`` raises on that keyframe id."""
 
-    def __init__(self, gate: threading.Event | None = None, fail_at: int | None = None) -> None:
+    def __init__(self, gate: threading.Event | None = None, fail_at: int | None = None,
+                 inputs: MapperInput = MapperInput.KEYFRAMES) -> None:
+        self.inputs = inputs
         self.log: list[tuple[str, int]] = []
         self.threads: set[str] = set()
         self.gate, self.fail_at = gate, fail_at
@@ -54,6 +59,10 @@ class RecordingMapper:
             raise ValueError(f"boom at keyframe {kf.kf_id}")
         self.log.append(("kf", kf.kf_id))
         return KeyframeReport(losses=(1.0, 0.5), iter_ms=(2.0, 2.0), submap=0, new_submap=kf.kf_id == 0)
+
+    def add_frame(self, frame: Frame, pose: np.ndarray) -> FrameReport:
+        self.log.append(("frame", frame.index))
+        return FrameReport(integrated=True)
 
     def update_poses(self, update: PoseUpdate) -> PoseUpdateReport:
         self.threads.add(threading.current_thread().name)
@@ -119,6 +128,36 @@ def test_exception_surfaces_at_finish_and_inline_errors_propagate():
     inline = Slam(ScriptedTracker(), RecordingMapper(fail_at=2), threaded=False)
     with pytest.raises(ValueError, match="boom at keyframe 2"):
         _run(inline)
+
+
+@pytest.mark.parametrize("threaded", [False, True])
+def test_per_frame_mapper_gets_each_frame_before_that_steps_update_and_keyframes(threaded):
+    m = RecordingMapper(inputs=MapperInput.FRAMES)
+    slam = Slam(ScriptedTracker(), m, threaded=threaded)
+    _run(slam)
+    slam.finish()
+    expected = []
+    for i in range(9):
+        expected.append(("frame", i))
+        expected += [e for e in EXPECTED if e[1] == i]
+    assert m.log == expected
+
+
+def test_abort_drops_the_queue():
+    gate = threading.Event()
+    m = RecordingMapper(gate=gate)
+    slam = Slam(ScriptedTracker(), m, threaded=True)
+    _run(slam)
+    worker = slam._thread
+    for _ in range(3000):  # wait until the mapping thread is inside keyframe 0
+        if m.threads:
+            break
+        time.sleep(0.01)
+    slam.abort(timeout=0.1)  # the mapper is still blocked in keyframe 0: abort does not wait for it
+    assert worker.is_alive()
+    gate.set()  # keyframe 0 finishes; everything queued after it is dropped
+    worker.join(30)
+    assert not worker.is_alive() and m.log == [("kf", 0)] and m.finished == 0
 
 
 def test_without_mapper_nothing_is_queued():
