@@ -96,7 +96,7 @@ def test_no_adjust_keeps_old_poses_and_no_ft_schedules_nothing():
         shift = se3.make(np.eye(3), np.array([0.5, 0.0, 0.0]))
         rec = m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, 5, {0: shift @ p0}))
         assert np.allclose(m.submaps[0].pose, shift @ p0) is moves
-        if abl == "no-adjust":  # the run summary's record of a skipped stage 1
+        if not moves:  # no-adjust: the run summary's record of a skipped stage 1
             assert rec.as_record() == {"kind": "loop", "frame": 5, "stage1_ms": 0.0, "ft_submaps": 0}
         else:
             assert rec.ft_submaps == 0 and rec.max_rel_change_m == 0.0
