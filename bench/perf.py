@@ -125,7 +125,7 @@ class _MappingBench:
             from ngel.mapping.submap import SubMap
 
             if "precision" in inspect.signature(SubMap).parameters:
-                sub_kw["precision"] = self.settings["mapper.precision"] = str(settings["mapper.precision"])
+                sub_kw["precision"] = self.settings["mapper.precision"] = str((settings or {})["mapper.precision"])
         t0 = time.perf_counter()
         self.sm, self.kf_ids, _ = build_submap(sc, range(0, min(frames, len(sc))), kf_every, self.oc, dc, tc,
                                                iters_per_kf=build_iters, **sub_kw)

@@ -460,7 +460,7 @@ def build_report(run_dirs: str | Path | list[str | Path]) -> str:
         if not any(cells):
             continue
         if len(runs) == 1:
-            parts += [f"<h2>{title_}</h2>", cells[0]]
+            parts += [f"<h2>{title_}</h2>", cells[0] or ""]
         else:
             parts += [f"<h2>{title_}</h2><div class=cols>"] + [
                 f"<div><h4>{html.escape(d.name)}</h4>{c or '<p>not in this run folder</p>'}</div>"

@@ -64,8 +64,8 @@ def export_sens(sens: str | Path, out: str | Path) -> int:
             raise BenchError(f"{sens}: compression colour {c_comp} / depth {d_comp}; only JPEG (2) / zlib uint16 (1) "
                              f"are supported (ScanNet v2 files use these)")
         base = out / "frames"
-        for d in ("color", "depth", "pose", "intrinsic"):
-            (base / d).mkdir(parents=True, exist_ok=True)
+        for sub in ("color", "depth", "pose", "intrinsic"):
+            (base / sub).mkdir(parents=True, exist_ok=True)
         (base / "intrinsic" / "intrinsic_color.txt").write_text(_mat_txt(mats[0]))
         (base / "intrinsic" / "intrinsic_depth.txt").write_text(_mat_txt(mats[2]))
         for i in range(frames):

@@ -320,7 +320,7 @@ class Renderer:
         return texture(r.vertices, *_attrs_in_order(vn, vs), r)
 
 
-def _attrs_in_order(normals: np.ndarray, surface: np.ndarray) -> tuple:
+def _attrs_in_order(normals: np.ndarray, surface: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     axis, shade, bits = surface_attributes(normals, surface)
     return axis, surface, shade, bits
 

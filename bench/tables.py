@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import io as _io
-import json
 import math
 import re
 from dataclasses import dataclass, field

@@ -4,7 +4,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from bench.commands.run import add_run_args, config_from_args
 from bench.errors import BenchError

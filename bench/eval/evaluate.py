@@ -195,7 +195,6 @@ def _renders(run_dir: Path, res: dict, notes: list[str], depth_scale: float, wit
 
 def _mesh(run_dir: Path, cfg: dict, metrics: dict, res: dict, notes: list[str], n_samples: int) -> None:
     from bench.eval import mesh as me
-    from bench.eval import trajectory as tr
 
     rec = run_dir / rf.MESH
     if not rec.is_file():

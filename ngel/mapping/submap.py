@@ -23,7 +23,7 @@ from ngel.mapping.losses import mapping_loss
 from ngel.mapping.reports import TrainStats, TrainStepStats
 from ngel.octree.features import CornerFeatures
 from ngel.octree.octree import Octree
-from ngel.render.sampling import PackedSamples, VoxelHits, sample_in_voxels, traverse, traverse_window
+from ngel.render.sampling import PackedSamples, sample_in_voxels, traverse, traverse_window
 from ngel.render.volume import (EMPTY_VARIANCE, EarlyStopAccumulator, RayRender, exclusive_transmittance, render_packed,
                                 render_packed_lazy_color, render_packed_skip)
 from ngel.types import Frame, Intrinsics, Mesh, RenderOutput

@@ -22,6 +22,7 @@ GT tracker does.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
@@ -60,7 +61,7 @@ class O3dOdometryTracker:
         self._ref: object | None = None  # frame_to_frame: last good RGBDImage
         self._ref_pose: np.ndarray | None = None  # camera-to-world of the reference
         self._velocity = np.eye(4)  # last T_ref_cur
-        self._model = None
+        self._model: Any = None  # o3d.t.pipelines.slam.Model once the first frame arrives
         self._n_ok = 0
         self._traj: list[tuple[float, np.ndarray]] = []
 

@@ -192,11 +192,11 @@ def pose_shift_summary(before: dict[int, np.ndarray], after: dict[int, np.ndarra
     for i in ids:
         R = before[i][:3, :3].T @ after[i][:3, :3]
         dr.append(math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))))
-    dr = np.array(dr)
+    dr_deg = np.array(dr)
     order = np.argsort(-dt)[:top]
-    most = ", ".join(f"{ids[k]} ({dt[k]:.1f} cm, {dr[k]:.2f} deg)" for k in order)
+    most = ", ".join(f"{ids[k]} ({dt[k]:.1f} cm, {dr_deg[k]:.2f} deg)" for k in order)
     return (f"keyframes {ids[0]}..{ids[-1]} moved: translation median {np.median(dt):.2f} cm, max {dt.max():.2f} cm; "
-            f"rotation median {np.median(dr):.3f} deg, max {dr.max():.3f} deg; most moved: {most}")
+            f"rotation median {np.median(dr_deg):.3f} deg, max {dr_deg.max():.3f} deg; most moved: {most}")
 
 
 def pose_moved(a: np.ndarray, b: np.ndarray, eps_m: float, eps_deg: float) -> bool:
@@ -434,7 +434,7 @@ class OrbSlam3Tracker:
         settings = write_settings(self.work_dir / "orbslam3_settings.yaml", intrinsics, self.cfg, fps, depth_scale)
         self._export = _shm_dir() / f"ngel_kf_{os.getpid()}_{id(self):x}.txt"
         if binding is None:
-            import pyorbslam3 as binding  # noqa: PLW0127 - the only import of the binding
+            import pyorbslam3 as binding  # type: ignore[no-redef]  # noqa: PLW0127 - the only import of the binding
         self._b = binding
         self._ok_states = {binding.TrackingState.OK, getattr(binding.TrackingState, "OK_KLT", binding.TrackingState.OK)}
         self._init_states = {getattr(binding.TrackingState, n) for n in ("SYSTEM_NOT_READY", "NO_IMAGES_YET", "NOT_INITIALIZED")

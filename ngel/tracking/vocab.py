@@ -454,7 +454,6 @@ def validate_vocab_file(path: str | os.PathLike, min_levels: int = 1) -> VocabIn
         raise VocabError(f"{p}:{i + 2}: descriptor byte out of 0..255")
     if (i := first(~np.isfinite(w))) is not None:
         raise VocabError(f"{p}:{i + 2}: weight is not finite")
-    parent = np.concatenate([[-1], pid])
     leaf = np.concatenate([[False], il == 1])
     if (i := first(leaf[pid])) is not None:
         raise VocabError(f"{p}:{i + 2}: parent {pid[i]} is flagged as a leaf but has children")
@@ -510,7 +509,7 @@ def make_orb(n_features: int = 1000, scale_factor: float = 1.2, n_levels: int = 
     import cv2
 
     # ORB-SLAM3: EDGE_THRESHOLD 19, PATCH_SIZE 31, FAST thresholds 20 (fallback 7)
-    return cv2.ORB_create(nfeatures=n_features, scaleFactor=scale_factor, nlevels=n_levels,
+    return cv2.ORB_create(nfeatures=n_features, scaleFactor=scale_factor, nlevels=n_levels,  # type: ignore[attr-defined]  # not in the cv2 stubs
                           edgeThreshold=19, firstLevel=0, WTA_K=2, scoreType=cv2.ORB_HARRIS_SCORE,
                           patchSize=31, fastThreshold=ini_th_fast)
 
