@@ -143,8 +143,14 @@ def test_cli_one_line_error(tmp_path, capsys):
 
     assert main(["figure", "lms-memory", str(tmp_path), str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "memory.csv: missing" in err
+    assert err.count("\n") == 0 and "not a run folder" in err  # refused before any file is read
     run = _loop_run(tmp_path)
+    assert main(["figure", "loop-closure", str(run), "--out", str(tmp_path / "x.png")]) == 2  # no summary: unfinished
+    assert "not a run folder" in capsys.readouterr().err
+    from bench import runfolder as rf
+
+    (run / rf.CONFIG).write_text("{}\n")
+    rf.write_summary(run, {})  # the record a finished run ends with
     assert main(["figure", "loop-closure", str(run), "--out", str(tmp_path / "x.png")]) == 0
     assert (tmp_path / "x.png").stat().st_size > 0
 
