@@ -525,6 +525,12 @@ def _corrupt_metrics(w: Work) -> Path:
     return d
 
 
+def _no_est_in_one_protocol(w: Work) -> Path:
+    d = _finished(w)
+    shutil.rmtree(d / "renders" / "every2" / "est")
+    return d
+
+
 def no_figure(name: str) -> Callable[[Work], None]:
     """The refused ``bench figure`` drew nothing into ``w.tmp/<name>`` (and changed none of its records)."""
     def check(w: Work) -> None:
@@ -580,6 +586,8 @@ RUN_FOLDER_CASES = [
          "metrics.json: not valid JSON", after=unchanged("finished")),
     Case("eval-protocol-renders-missing", "finished", lambda w: ["eval", str(_no_protocol_renders(w))],
          "renders/random3: missing", after=unchanged("finished")),
+    Case("eval-pose-source-missing", "finished", lambda w: ["eval", str(_no_est_in_one_protocol(w))],
+         "renders/every2/est: missing (frame", after=unchanged("finished")),
     Case("report-empty-folder", "finished", lambda w: ["report", str((w.tmp / "cfg").mkdir(parents=True) or w.tmp / "cfg")],
          "not a run folder", after=unchanged("cfg")),
     Case("report-dataset-folder", "finished", lambda w: ["report", str(w.copy("seq"))], "not a run folder",

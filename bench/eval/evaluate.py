@@ -128,6 +128,8 @@ def _trajectory(run_dir: Path, res: dict, notes: list[str]) -> None:
 def _check_protocols(run_dir: Path, ev_cfg: dict) -> None:
     """Every render protocol the config asked for is there, with the same pose sources as the
     others: a missing one is an error naming it, not a silent switch of the headline protocol."""
+    from bench.eval import image
+
     root = run_dir / rf.RENDERS
     if not root.is_dir():
         return
@@ -144,7 +146,15 @@ def _check_protocols(run_dir: Path, ev_cfg: dict) -> None:
             raise BenchError(f"{root / proto}: missing ({why} in {rf.CONFIG}); the headline metrics would silently "
                              f"come from another protocol")
         for q in sorted(seen - poses[proto]):
-            raise BenchError(f"{root / proto / q}: missing (the other protocols have '{q}' renders)")
+            # a source no frame of this protocol has (every one lost by the tracker: no estimate to
+            # render at) is absent legitimately; one that another protocol rendered for the same frame is not
+            mine = image.read_frames_txt(root / proto / rf.FRAMES_TXT)
+            others = [root / o / q for o in poses if o != proto and q in poses[o]]
+            hit = next((d / rf.render_name(p, ".rgb.png") for d in others for p in mine
+                        if (d / rf.render_name(p, ".rgb.png")).is_file()), None)
+            if hit is not None:
+                raise BenchError(f"{root / proto / q}: missing (frame {hit.name.split('.')[0]} has '{q}' renders in "
+                                 f"{hit.parent.parent.name})")
 
 
 def _renders(run_dir: Path, res: dict, notes: list[str], depth_scale: float, with_lpips: bool,
