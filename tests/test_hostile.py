@@ -525,12 +525,6 @@ def _corrupt_metrics(w: Work) -> Path:
     return d
 
 
-def _no_est_in_one_protocol(w: Work) -> Path:
-    d = _finished(w)
-    shutil.rmtree(d / "renders" / "every2" / "est")
-    return d
-
-
 def no_figure(name: str) -> Callable[[Work], None]:
     """The refused ``bench figure`` drew nothing into ``w.tmp/<name>`` (and changed none of its records)."""
     def check(w: Work) -> None:
@@ -545,9 +539,10 @@ def _failed_summary(w: Work) -> Path:
     return d
 
 
-def _no_protocol_renders(w: Work) -> Path:
+def _finished_without(rel: str, w: Work) -> Path:
+    """A copy of the finished run with the folder ``rel`` (e.g. one protocol's renders) removed."""
     d = _finished(w)
-    shutil.rmtree(d / "renders" / "random3")
+    shutil.rmtree(d / rel)
     return d
 
 
@@ -584,9 +579,9 @@ RUN_FOLDER_CASES = [
          after=unchanged("finished")),
     Case("eval-corrupt-metrics", "finished", lambda w: ["eval", str(_corrupt_metrics(w))],
          "metrics.json: not valid JSON", after=unchanged("finished")),
-    Case("eval-protocol-renders-missing", "finished", lambda w: ["eval", str(_no_protocol_renders(w))],
+    Case("eval-protocol-renders-missing", "finished", lambda w: ["eval", str(_finished_without("renders/random3", w))],
          "renders/random3: missing", after=unchanged("finished")),
-    Case("eval-pose-source-missing", "finished", lambda w: ["eval", str(_no_est_in_one_protocol(w))],
+    Case("eval-pose-source-missing", "finished", lambda w: ["eval", str(_finished_without("renders/every2/est", w))],
          "renders/every2/est: missing (frame", after=unchanged("finished")),
     Case("report-empty-folder", "finished", lambda w: ["report", str((w.tmp / "cfg").mkdir(parents=True) or w.tmp / "cfg")],
          "not a run folder", after=unchanged("cfg")),
