@@ -1,4 +1,5 @@
-# Two commands on a fresh machine: `make bench` and `make test`. Both run `make setup` first.
+# Two commands on a fresh machine: `make bench` and `make test`. Both set up first: `make bench` only what
+# it needs (setup-bench: no test tools, no Ray, no ORB vocabulary); `make test` and the tables everything (setup).
 SHELL := /bin/bash
 PY ?= python3.11
 VENV := .venv
@@ -9,11 +10,19 @@ APT_PKGS := libusb-1.0-0 libgl1 libegl1 libopengl0 libsm6 libice6 libx11-6 libxe
 # headless browser check of the HTML report (tests/test_report.py): installed for make test only, not make bench
 TEST_APT_PKGS := chromium
 BENCH := $(BIN)/bench
+# pip installs with --no-compile (byte-compiling every file of torch, open3d & co. was ~40 % of set-up); the
+# modules a run imports are compiled once after install instead, with PYTHONDONTWRITEBYTECODE lifted for that
+# one import (machines that set it would otherwise recompile them in every process).
+PIP := $(BIN)/pip install -q --no-compile
+WARM_IMPORTS := torch numpy scipy cv2 open3d skimage pandas matplotlib yaml rich tqdm evo.core.trajectory \
+                ngel.slam bench.cli bench.runner bench.eval.evaluate bench.figures
+WARM_IMPORTS_TEST := pytest ray
 
-.PHONY: setup apt apt-test venv assets bench lint test test-fast table-replica table-tum table-scannet table-runtime \
-        table-ablation-ft table-compare tables perf clean
+.PHONY: setup setup-bench apt apt-test venv assets assets-bench bench lint test test-fast table-replica table-tum \
+        table-scannet table-runtime table-ablation-ft table-compare tables perf clean
 
 setup: apt $(VENV)/.installed assets
+setup-bench: apt $(VENV)/.installed-core assets-bench
 
 apt-test:
 	@$(MAKE) --no-print-directory apt APT_PKGS="$(TEST_APT_PKGS)"
@@ -26,19 +35,32 @@ apt:
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing >/dev/null; \
 	fi
 
-$(VENV)/.installed: pyproject.toml Makefile
+# the run's own dependencies (what make bench needs)
+$(VENV)/.installed-core: pyproject.toml Makefile
 	@command -v $(PY) >/dev/null || { echo "need $(PY) (Python 3.11)"; exit 1; }
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip >/dev/null
-	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e '.[test,ray]'
+	$(PIP) torch==2.13.0
+	$(PIP) -e .
+	env -u PYTHONDONTWRITEBYTECODE $(BIN)/python -c "import importlib; [importlib.import_module(m) for m in '$(WARM_IMPORTS)'.split()]"
 	@touch $@
 
-assets: $(VENV)/.installed
-	$(BIN)/python -m ngel.native  # C++ kernels into the cache (no-op when built; a failure is reported, not fatal)
+# plus the test tools and Ray (make test, sweeps on Ray)
+$(VENV)/.installed: $(VENV)/.installed-core
+	$(PIP) -e '.[test,ray]'
+	env -u PYTHONDONTWRITEBYTECODE $(BIN)/python -c "import importlib; [importlib.import_module(m) for m in '$(WARM_IMPORTS_TEST)'.split()]"
+	@touch $@
+
+# C++ kernels into the cache (no-op when built; a failure is reported, not fatal) and the LPIPS weights
+assets-bench: $(VENV)/.installed-core
+	$(BIN)/python -m ngel.native
+	$(BIN)/python -m bench.assets --cache $(CACHE) --only lpips-alex
+
+# plus the ORB-SLAM3 vocabulary (trained here, ~2 min; runs with --tracker orb need it)
+assets: $(VENV)/.installed assets-bench
 	$(BIN)/python -m bench.assets --cache $(CACHE)
 
-bench: setup
+bench: setup-bench
 	$(BENCH) run --overwrite --scene synthetic/default --tracker gt --mapper octree --out results/bench/synthetic_default
 	$(BENCH) figure mesh results/bench/synthetic_default
 
