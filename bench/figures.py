@@ -12,6 +12,10 @@
   the scene's box (up = mean camera up of ``traj_est.tum``), vertex colours with Lambert shading.
 - ``loop-closure``: renders of a loop closure, ``renders/loop/<frame>/{before,adjusted,finetuned}/
   %06d.rgb.png``, next to the reference image (``renders/loop/<frame>/gt/`` or ``renders/gt_frames/``).
+- ``quality-curve``: PSNR [dB] and depth L1 [cm] against mapping seconds of several runs, one column per
+  scene (``config.yaml`` ``name``), one line per code revision (``metrics.json`` ``curve_code``, written by
+  ``results/reference/quality_curve/timed_run.py``; runs without it form one series). x: the mapping
+  thread's CPU seconds ``curve_mapping_cpu_s`` when every run has them, else wall ``mapping_s``.
 
 Each ``*_figure`` function returns a :class:`FigureResult` (output path, numbers, summary lines); the data
 loaders are separate from the plotting so they can be tested without images. Matplotlib is used through
@@ -34,7 +38,7 @@ from bench.eval.evaluate import find_gt_mesh, read_config, read_gt_to_est
 from ngel.geometry.camera import pixel_dirs
 from ngel.types import Intrinsics
 
-KINDS = ("uncertainty", "lms-memory", "loop-closure", "mesh")
+KINDS = ("uncertainty", "lms-memory", "loop-closure", "mesh", "quality-curve")
 LOOP_STAGES = ("before", "adjusted", "finetuned")
 STAGE_TITLES = {"before": "before loop closure", "adjusted": "after adjustment", "finetuned": "after fine-tuning"}
 
@@ -498,8 +502,58 @@ def mesh_figure(run_dir: str | Path, out: str | Path | None = None) -> FigureRes
     return FigureResult(path, stats, lines)
 
 
+CURVE_X_KEYS = ("curve_mapping_cpu_s", "mapping_s", "curve_mapping_s")
+
+
+def load_quality_curve(runs: list[str | Path]) -> tuple[str, list[dict[str, Any]]]:
+    """The points of the quality-curve figure: (x key, rows of scene / series / x / psnr / depth_l1_cm /
+    map_mb / run), rows sorted by scene, series, x. The x key is the first of :data:`CURVE_X_KEYS` that
+    every run has."""
+    recs = []
+    for r in runs:
+        run = _run_dir(r)
+        m = rf.read_metrics(run)
+        cfg = rf.read_config(run) or {}
+        recs.append((run, m, str(cfg.get("name") or run.name)))
+    x_key = next((k for k in CURVE_X_KEYS if all(isinstance(m.get(k), (int, float)) for _, m, _ in recs)), None)
+    if x_key is None:
+        raise BenchError(f"quality-curve: not every run has one of {', '.join(CURVE_X_KEYS)} in its metrics")
+    rows = [{"scene": scene, "series": str(m.get("curve_code") or "runs"), "x": float(m[x_key]),
+             "psnr": m.get("psnr"), "depth_l1_cm": m.get("depth_l1_cm"), "map_mb": m.get("map_mb"), "run": str(run)}
+            for run, m, scene in recs]
+    return x_key, sorted(rows, key=lambda d: (d["scene"], d["series"], d["x"]))
+
+
+def quality_curve_figure(runs: list[str | Path], out: str | Path | None = None,
+                         labels: dict[str, str] | None = None) -> FigureResult:
+    """PSNR and depth L1 against mapping seconds (module docstring); ``labels``: series -> legend name."""
+    x_key, rows = load_quality_curve(runs)
+    scenes = sorted({d["scene"] for d in rows})
+    fig = _figure(4.2 * len(scenes), 6.0)
+    axes = fig.subplots(2, len(scenes), squeeze=False)
+    lines = []
+    for j, scene in enumerate(scenes):
+        for series in sorted({d["series"] for d in rows if d["scene"] == scene}):
+            pts = [d for d in rows if d["scene"] == scene and d["series"] == series]
+            name = (labels or {}).get(series, Path(series).name)
+            for i, key in enumerate(("psnr", "depth_l1_cm")):
+                ok = [d for d in pts if isinstance(d[key], (int, float))]
+                axes[i, j].plot([d["x"] for d in ok], [d[key] for d in ok], "o-", label=name)
+            lines += [f"{scene} {name}: x {d['x']:.1f} s, PSNR {d['psnr']}, depth L1 {d['depth_l1_cm']} cm ({d['run']})"
+                      for d in pts]
+        axes[0, j].set_title(scene)
+        axes[0, j].set_ylabel("PSNR [dB]")
+        axes[1, j].set_ylabel("depth L1 [cm]")
+        axes[1, j].set_xlabel(f"mapping seconds ({x_key})")
+        axes[0, j].legend(fontsize=8)
+    path = _save(fig, Path(out) if out else _run_dir(runs[0]) / "figures" / "quality-curve.png")
+    return FigureResult(path, {"x_key": x_key, "points": rows}, lines)
+
+
 def make_figure(kind: str, runs: list[str | Path], out: str | Path | None = None, **kw: Any) -> FigureResult:
     """Dispatch by figure name (the CLI's entry point)."""
+    if kind == "quality-curve":
+        return quality_curve_figure(runs, out, labels=kw.get("labels"))
     if kind == "lms-memory":
         if len(runs) != 2:
             raise BenchError("lms-memory needs two run folders (with LMS and with the no-lms ablation)")

@@ -195,3 +195,35 @@ def test_mesh_figure_with_reference(tmp_path):
     io.write_text(run / "gt_to_est.json", '{"T": [[1, 0], [0, 1]]}')
     with pytest.raises(BenchError, match="gt_to_est.json: not a finite 4x4"):
         figures.make_figure("mesh", [run])
+
+
+def _curve_run(root: Path, name: str, scene: str, code: str | None, x: float, psnr: float, l1: float) -> Path:
+    run = root / name
+    m = {"status": "finished", "psnr": psnr, "depth_l1_cm": l1, "map_mb": 4.4, "mapping_s": x * 2}
+    if code is not None:
+        m.update(curve_code=code, curve_mapping_cpu_s=x)
+    io.write_json(run / "metrics.json", m)
+    io.write_text(run / "config.yaml", f"name: {scene}\n")
+    return run
+
+
+def test_quality_curve_figure(tmp_path):
+    runs = [_curve_run(tmp_path, f"{c[1:]}{i}{s[:3]}", s, c, x, p, 1.0)
+            for c, pts in (("/new", [(60.0, 23.0), (20.0, 21.0)]), ("/old", [(50.0, 20.0)]))
+            for i, (x, p) in enumerate(pts) for s in ("synthetic/default", "7scenes/redkitchen")]
+    res = figures.make_figure("quality-curve", runs, tmp_path / "c.png", labels={"/new": "main"})
+    assert res.path.stat().st_size > 1000 and res.stats["x_key"] == "curve_mapping_cpu_s"
+    syn_new = [d for d in res.stats["points"] if d["scene"] == "synthetic/default" and d["series"] == "/new"]
+    assert [(d["x"], d["psnr"]) for d in syn_new] == [(20.0, 21.0), (60.0, 23.0)]  # sorted by x
+    assert any(line.startswith("synthetic/default main: x 20.0 s, PSNR 21.0") for line in res.lines)
+    assert any(line.startswith("7scenes/redkitchen old: x 50.0 s") for line in res.lines)
+
+
+def test_quality_curve_x_falls_back_to_wall_seconds_and_errors_without_any(tmp_path):
+    a = _curve_run(tmp_path, "a", "s", "/new", 10.0, 20.0, 1.0)
+    b = _curve_run(tmp_path, "b", "s", None, 10.0, 21.0, 1.0)  # no CPU seconds: wall mapping_s for all
+    x_key, rows = figures.load_quality_curve([a, b])
+    assert x_key == "mapping_s" and sorted(d["x"] for d in rows) == [20.0, 20.0]
+    io.write_json(b / "metrics.json", {"status": "finished", "psnr": 1.0})
+    with pytest.raises(BenchError, match="not every run has one of curve_mapping_cpu_s"):
+        figures.load_quality_curve([a, b])
