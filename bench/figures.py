@@ -505,6 +505,10 @@ def mesh_figure(run_dir: str | Path, out: str | Path | None = None) -> FigureRes
 CURVE_X_KEYS = ("curve_mapping_cpu_s", "mapping_s", "curve_mapping_s")
 
 
+def _num(v: Any) -> str:
+    return f"{v:.2f}" if isinstance(v, (int, float)) else "n/a"
+
+
 def load_quality_curve(runs: list[str | Path]) -> tuple[str, list[dict[str, Any]]]:
     """The points of the quality-curve figure: (x key, rows of scene / series / x / psnr / depth_l1_cm /
     map_mb / run), rows sorted by scene, series, x. The x key is the first of :data:`CURVE_X_KEYS` that
@@ -539,8 +543,8 @@ def quality_curve_figure(runs: list[str | Path], out: str | Path | None = None,
             for i, key in enumerate(("psnr", "depth_l1_cm")):
                 ok = [d for d in pts if isinstance(d[key], (int, float))]
                 axes[i, j].plot([d["x"] for d in ok], [d[key] for d in ok], "o-", label=name)
-            lines += [f"{scene} {name}: x {d['x']:.1f} s, PSNR {d['psnr']}, depth L1 {d['depth_l1_cm']} cm ({d['run']})"
-                      for d in pts]
+            lines += [f"{scene} {name}: x {d['x']:.1f} s, PSNR {_num(d['psnr'])} dB, depth L1 {_num(d['depth_l1_cm'])} cm "
+                      f"({d['run']})" for d in pts]
         axes[0, j].set_title(scene)
         axes[0, j].set_ylabel("PSNR [dB]")
         axes[1, j].set_ylabel("depth L1 [cm]")

@@ -215,7 +215,7 @@ def test_quality_curve_figure(tmp_path):
     assert res.path.stat().st_size > 1000 and res.stats["x_key"] == "curve_mapping_cpu_s"
     syn_new = [d for d in res.stats["points"] if d["scene"] == "synthetic/default" and d["series"] == "/new"]
     assert [(d["x"], d["psnr"]) for d in syn_new] == [(20.0, 21.0), (60.0, 23.0)]  # sorted by x
-    assert any(line.startswith("synthetic/default main: x 20.0 s, PSNR 21.0") for line in res.lines)
+    assert any(line.startswith("synthetic/default main: x 20.0 s, PSNR 21.00 dB, depth L1 1.00 cm") for line in res.lines)
     assert any(line.startswith("7scenes/redkitchen old: x 50.0 s") for line in res.lines)
 
 
