@@ -206,6 +206,15 @@ class OrbConfig:
 
 
 @dataclass
+class ReplayTrackerConfig:
+    """``--tracker replay``: hand back a recorded tracker's output (``ngel/tracking/recorded.py``).
+    ``path``: a run folder recorded with ``tracker.record: true`` or its ``tracker_record.jsonl``
+    (relative to the working directory)."""
+
+    path: str = ""
+
+
+@dataclass
 class O3dConfig:
     """Open3D tensor RGB-D odometry (``ngel/tracking/o3d_odometry.py``); metres, degrees."""
 
@@ -255,6 +264,8 @@ class TrackerConfig:
     drift: DriftConfig = field(default_factory=DriftConfig)
     orb: OrbConfig = field(default_factory=OrbConfig)
     o3d: O3dConfig = field(default_factory=O3dConfig)
+    replay: ReplayTrackerConfig = field(default_factory=ReplayTrackerConfig)
+    record: bool = False  # write every TrackResult to <run folder>/tracker_record.jsonl (for --tracker replay)
     options: dict[str, Any] = field(default_factory=dict)
 
 

@@ -141,8 +141,15 @@ class Registry:
                               f"has typed sections instead (got {', '.join(map(str, section.options))})")
 
     def build(self, section: TrackerConfig | MapperConfig, ctx: Any) -> Any:
+        """The component; a tracker with ``tracker.record`` comes wrapped in a ``RecordingTracker``
+        writing ``<ctx.work_dir>/tracker_record.jsonl`` (``ngel/tracking/recorded.py``)."""
         self.check(section)
-        return self.resolve(section.kind)(section, ctx)
+        obj = self.resolve(section.kind)(section, ctx)
+        if isinstance(section, TrackerConfig) and section.record:
+            from ngel.tracking.recorded import RECORD, RecordingTracker
+
+            obj = RecordingTracker(obj, ctx.work_dir / RECORD, section.kind)
+        return obj
 
 
 TRACKERS = Registry("tracker", TRACKER_GROUP)
@@ -183,6 +190,15 @@ def _o3d(t: TrackerConfig, ctx: TrackerContext):
     return O3dOdometryTracker(ctx.intrinsics, t.o3d, t.keyframe_every)
 
 
+def _replay(t: TrackerConfig, ctx: TrackerContext):
+    from ngel.tracking.recorded import RecordedTracker
+
+    if not t.replay.path:
+        raise ConfigError("config key 'tracker.replay.path': --tracker replay needs a run folder recorded with "
+                          "tracker.record=true (or its tracker_record.jsonl)")
+    return RecordedTracker(t.replay.path)
+
+
 def _none(m: MapperConfig, ctx: MapperContext):
     return None
 
@@ -205,6 +221,7 @@ TRACKERS.add("gt", _gt)
 TRACKERS.add("drift", _drift)
 TRACKERS.add("orb", _orb)
 TRACKERS.add("o3d", _o3d)
+TRACKERS.add("replay", _replay)
 MAPPERS.add("none", _none)
 MAPPERS.add("octree", _octree)
 MAPPERS.add("ngel", _ngel)

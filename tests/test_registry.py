@@ -31,7 +31,7 @@ def test_builtins_build_by_name(tmp_path):
     from ngel.tracking.gt import GTTracker
     from ngel.tracking.o3d_odometry import O3dOdometryTracker
 
-    assert registry.TRACKERS.builtin_names() == ["gt", "drift", "orb", "o3d"]
+    assert registry.TRACKERS.builtin_names() == ["gt", "drift", "orb", "o3d", "replay"]
     assert {"none", "octree", "ngel", "tsdf"} <= set(registry.MAPPERS.builtin_names())
     assert isinstance(registry.TRACKERS.build(TrackerConfig(kind="gt", keyframe_every=4), _tctx(tmp_path)), GTTracker)
     assert isinstance(registry.TRACKERS.build(TrackerConfig(kind="drift"), _tctx(tmp_path)), DriftTracker)
