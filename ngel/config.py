@@ -253,7 +253,7 @@ class KeyframePolicyConfig:
 
 @dataclass
 class TrackerConfig:
-    """``kind``: a registered name (``ngel.registry.TRACKERS``: gt | drift | orb | o3d | an installed
+    """``kind``: a registered name (``ngel.registry.TRACKERS``: gt | drift | orb | o3d | replay | an installed
     ``ngel.trackers`` entry point) or ``package.module:Class``, checked by the registry before the
     run starts. ``options``: a third-party tracker's settings, validated against its ``Config``
     dataclass when the tracker is built (docs/plugins.md)."""
