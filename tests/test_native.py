@@ -116,6 +116,45 @@ def test_train_step_native_and_torch_paths_agree(trained, monkeypatch):
     assert torch.nn.functional.cosine_similarity(g_n, g_t, dim=0) > 0.9999
 
 
+def test_fused_training_render_matches_torch(trained, monkeypatch):
+    """The fused training render (ops.train_render): eps = 0 is the full differentiable render
+    (values and gradients to float rounding); eps > 0 keeps the samples the torch skipping pass
+    keeps, within the early-stop bound, with the same gradients; used however many are kept."""
+    batch, s = _samples(trained, 500)
+    params = [trained.features.weight, *trained.decoders.parameters()]
+
+    def grads(out):
+        loss = ((out.rgb - batch.rgb) ** 2).mean() + (out.depth - batch.depth).abs().mean() + 0.01 * out.acc.sum()
+        return torch.cat([g.reshape(-1) for g in torch.autograd.grad(loss, params)])
+
+    trained.train_cfg.skip_weight = 0.0
+    try:
+        full_n, n_full = training.render_samples_train(trained, s)
+        ref = renderer.render_samples(trained, s)  # torch autograd, every sample decoded
+        assert n_full == s.n_samples and torch.equal(full_n.n_samples, ref.n_samples)
+        for name in ("depth", "rgb", "acc", "uncertainty"):
+            assert (getattr(full_n, name) - getattr(ref, name)).abs().max() < 1e-5, name
+        g_n, g_t = grads(full_n), grads(ref)
+        assert (g_n - g_t).norm() <= 1e-4 * g_t.norm()
+        eps = 1e-4
+        trained.train_cfg.skip_weight = eps
+        trained.kept_fraction = 1.0  # the torch path would run the full render here; the fused one skips
+        skip_n, n_kept = training.render_samples_train(trained, s)
+        assert n_kept < s.n_samples and trained.kept_fraction == n_kept / s.n_samples
+        g_skip_n = grads(skip_n)
+        monkeypatch.setattr(native, "_lib", None)
+        trained.kept_fraction = 0.0
+        skip_t, n_kept_t = training.render_samples_train(trained, s)
+    finally:
+        trained.train_cfg.skip_weight = 1e-4
+    assert n_kept == n_kept_t
+    t_max = float(s.t.max())
+    assert (skip_n.depth - skip_t.depth).abs().max() < eps * t_max + 1e-5
+    assert (skip_n.acc - skip_t.acc).abs().max() < eps + 1e-5
+    assert (skip_n.rgb - skip_t.rgb).abs().max() < 1e-5
+    assert torch.nn.functional.cosine_similarity(g_skip_n, grads(skip_t), dim=0) > 0.9999
+
+
 def test_render_matches_torch_eval_path_and_early_stop_bound(trained):
     c2w = pose(0.0, 0.01, 0.0)
     T = torch.from_numpy(trained.to_submap(c2w)).float()

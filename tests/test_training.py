@@ -42,7 +42,10 @@ def test_weight_skipping_matches_full_render_and_gradients_on_trained_map():
     assert (g_pruned.norm() / g_full.norm() - 1).abs() < 0.05
 
 
-def test_young_map_uses_the_full_path_and_probes_again():
+def test_young_map_uses_the_full_path_and_probes_again(monkeypatch):
+    from ngel import native
+
+    monkeypatch.setattr(native, "_lib", None)  # the torch path (the fused native render always skips)
     sm = make_submap()  # untrained: occupancy ~0.5, most samples carry weight
     batch = sm.sample_rays(sm.keyframe_ids, 200)
     samples = trace(sm, batch.origins, batch.dirs, batch.depth, jitter=True)

@@ -12,6 +12,7 @@ from ngel.geometry import se3
 from ngel.mapping.state import SubMapState
 from ngel.native import ops as native_ops
 from ngel.render.sampling import PackedSamples
+from ngel.render.volume import EMPTY_VARIANCE, RayRender
 
 
 def autocast(sm: SubMapState):
@@ -73,6 +74,23 @@ def decode_points_native(sm: SubMapState, voxel: torch.Tensor, u: torch.Tensor) 
     (S,): fused interpolation + both decoders, forward and backward (:func:`ngel.native.ops.decode_train`);
     None where the native kernels do not serve (then use :func:`features_at` + :func:`decode`)."""
     return native_ops.decode_train(sm.features, sm.decoders, voxel, u) if native_ok(sm) else None
+
+
+def render_train_native(sm: SubMapState, samples: PackedSamples, eps: float) -> tuple[RayRender, int] | None:
+    """The differentiable training render of every traced sample with weight-based skipping at
+    ``eps`` (0: every sample kept), fused natively (:func:`ngel.native.ops.train_render`):
+    (render, samples kept), or None where the native kernels do not serve. ``weights`` is empty."""
+    if not native_ok(sm):
+        return None
+    hits = samples.hits
+    r = native_ops.train_render(sm.features, sm.decoders, hits.ray_id, hits.voxel, samples.u, samples.t,
+                                hits.n_rays, eps)
+    if r is None:
+        return None
+    depth, rgb, acc, var, n_kept = r
+    counts = torch.bincount(hits.ray_id, minlength=hits.n_rays) * samples.t.shape[1]
+    unc = torch.where(counts > 0, var / counts.clamp(min=1).to(var.dtype), torch.full_like(var, EMPTY_VARIANCE))
+    return RayRender(depth, rgb, acc, unc, counts, depth[:0].detach()), int(n_kept)
 
 
 @torch.no_grad()

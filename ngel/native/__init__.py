@@ -10,8 +10,10 @@ handled natively.
 
 Kernels (float32, metres, sub-map frame; see :mod:`ngel.native.ops` for the tensor-level API):
 ``ngel_traverse`` (the hits of :func:`ngel.render.sampling.traverse_torch`, bit-identical),
-``ngel_occupancy`` (trilinear multi-level interpolation + occupancy MLP per sample, no grad) and
-``ngel_render`` (whole-ray rendering with early termination, no grad).
+``ngel_occupancy`` (trilinear multi-level interpolation + occupancy MLP per sample, no grad),
+``ngel_render`` (whole-ray rendering with early termination, no grad), ``ngel_decode_fwd/bwd``
+(interpolation + both MLPs per sample, with gradients) and ``ngel_train_fwd/bwd`` (the whole
+training render with weight-based sample skipping, forward and backward, fused per ray).
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ HEADERS = ("native.h",)
 BASE_FLAGS = ["-O3", "-std=c++17", "-fPIC", "-march=native"]
 # traversal: no FMA contraction, so its slab arithmetic matches the torch reference bit for bit
 FILE_FLAGS = {"traverse.cpp": ["-ffp-contract=off"]}
-ABI_VERSION = 1
+ABI_VERSION = 2
 
 _lib: ctypes.CDLL | None = None
 _tried = False
@@ -122,6 +124,10 @@ def _declare(cdll: ctypes.CDLL) -> None:
     cdll.ngel_decode_fwd.argtypes = [vp, vp, vp, i64, vp, vp, vp, vp, vp]
     cdll.ngel_decode_bwd.restype = None
     cdll.ngel_decode_bwd.argtypes = [vp, vp, vp, i64, vp, vp, vp, vp, vp, vp, vp, vp, vp, vp]
+    cdll.ngel_train_fwd.restype = i64
+    cdll.ngel_train_fwd.argtypes = [vp, vp, vp, i64, i64, vp, vp, vp, vp, f32] + [vp] * 13
+    cdll.ngel_train_bwd.restype = None
+    cdll.ngel_train_bwd.argtypes = [vp, vp, vp, i64, i64, vp, vp, vp, vp, vp, vp, i64] + [vp] * 12
 
 
 def main() -> int:

@@ -25,29 +25,35 @@ inline v8 ld8(const float* p) { v8 r; __builtin_memcpy(&r, p, sizeof(r)); return
 inline void st8(float* p, v8 v) { __builtin_memcpy(p, &v, sizeof(v)); }
 inline v8 relu8(v8 v) { const v8 z = {}; return v > z ? v : z; }
 
-// y (S, 8 NV) = relu?(x (S, in) @ wt (in, 8 NV) + b), two samples at a time (8 NV accumulators
-// each, kept in registers: independent FMA chains hide the latency)
-template <int NV>
+// y (S, 8 NV) = relu?(x (S, in) @ wt (in, 8 NV) + b), P samples at a time (P * NV accumulators,
+// kept in registers: independent FMA chains hide the latency)
+template <int NV, int P>
 inline void layer_fixed(int S, int in, int ldx, const float* x, const float* wt, const float* b, float* y, bool relu) {
   constexpr int O = 8 * NV;
   int s = 0;
-  for (; s + 1 < S; s += 2) {
-    v8 a0[NV], a1[NV];
+  for (; s + P <= S; s += P) {
+    v8 a[P][NV];
 #pragma GCC unroll 16
-    for (int q = 0; q < NV; ++q) { a0[q] = ld8(b + 8 * q); a1[q] = a0[q]; }
+    for (int p = 0; p < P; ++p)
+#pragma GCC unroll 16
+      for (int q = 0; q < NV; ++q) a[p][q] = ld8(b + 8 * q);
     const float* x0 = x + s * ldx;
-    const float* x1 = x0 + ldx;
     for (int i = 0; i < in; ++i) {
-      const v8 u0 = v8{} + x0[i], u1 = v8{} + x1[i];
       const float* wi = wt + i * O;
+      v8 w[NV];
 #pragma GCC unroll 16
-      for (int q = 0; q < NV; ++q) { const v8 w = ld8(wi + 8 * q); a0[q] += u0 * w; a1[q] += u1 * w; }
+      for (int q = 0; q < NV; ++q) w[q] = ld8(wi + 8 * q);
+#pragma GCC unroll 16
+      for (int p = 0; p < P; ++p) {
+        const v8 u = v8{} + x0[p * ldx + i];
+#pragma GCC unroll 16
+        for (int q = 0; q < NV; ++q) a[p][q] += u * w[q];
+      }
     }
 #pragma GCC unroll 16
-    for (int q = 0; q < NV; ++q) {
-      st8(y + s * O + 8 * q, relu ? relu8(a0[q]) : a0[q]);
-      st8(y + (s + 1) * O + 8 * q, relu ? relu8(a1[q]) : a1[q]);
-    }
+    for (int p = 0; p < P; ++p)
+#pragma GCC unroll 16
+      for (int q = 0; q < NV; ++q) st8(y + (s + p) * O + 8 * q, relu ? relu8(a[p][q]) : a[p][q]);
   }
   for (; s < S; ++s) {
     v8 a0[NV];
@@ -62,6 +68,34 @@ inline void layer_fixed(int S, int in, int ldx, const float* x, const float* wt,
     }
 #pragma GCC unroll 16
     for (int q = 0; q < NV; ++q) st8(y + s * O + 8 * q, relu ? relu8(a0[q]) : a0[q]);
+  }
+}
+
+inline float hsum8(v8 v) {
+  float r = 0.f;
+  float t[8];
+  st8(t, v);
+  r = ((t[0] + t[1]) + (t[2] + t[3])) + ((t[4] + t[5]) + (t[6] + t[7]));
+  return r;
+}
+
+// narrow output (out < 8), in = 8 NI: per sample and output a dot product over NI vectors
+template <int NI>
+inline void layer_narrow(int S, int ldx, int out, const float* x, const float* w, const float* b, float* y, bool relu) {
+  constexpr int IN = 8 * NI;
+  for (int s = 0; s < S; ++s) {
+    const float* xs = x + s * ldx;
+    v8 xv[NI];
+#pragma GCC unroll 16
+    for (int q = 0; q < NI; ++q) xv[q] = ld8(xs + 8 * q);
+    for (int j = 0; j < out; ++j) {
+      const float* wj = w + j * IN;
+      v8 acc = xv[0] * ld8(wj);
+#pragma GCC unroll 16
+      for (int q = 1; q < NI; ++q) acc += xv[q] * ld8(wj + 8 * q);
+      const float v = hsum8(acc) + b[j];
+      y[s * out + j] = relu && v < 0.f ? 0.f : v;
+    }
   }
 }
 
@@ -97,10 +131,14 @@ inline void layer_generic(int S, int in, int ldx, int out, const float* x, const
 inline void layer(int S, int in, int o, const float* x, const float* wt, const float* w, const float* b, float* y, bool relu,
                   int ldx = 0) {
   if (ldx == 0) ldx = in;  // x rows: ldx floats apart (the first layer reads a slice of z)
-  if (o == 32) layer_fixed<4>(S, in, ldx, x, wt, b, y, relu);
-  else if (o == 64) layer_fixed<8>(S, in, ldx, x, wt, b, y, relu);
-  else if (o == 16) layer_fixed<2>(S, in, ldx, x, wt, b, y, relu);
-  else if (o == 8) layer_fixed<1>(S, in, ldx, x, wt, b, y, relu);
+  if (o == 32) layer_fixed<4, 2>(S, in, ldx, x, wt, b, y, relu);
+  else if (o == 64) layer_fixed<8, 1>(S, in, ldx, x, wt, b, y, relu);
+  else if (o == 16) layer_fixed<2, 4>(S, in, ldx, x, wt, b, y, relu);
+  else if (o == 8) layer_fixed<1, 8>(S, in, ldx, x, wt, b, y, relu);
+  else if (o < 8 && in == 32) layer_narrow<4>(S, ldx, o, x, w, b, y, relu);
+  else if (o < 8 && in == 64) layer_narrow<8>(S, ldx, o, x, w, b, y, relu);
+  else if (o < 8 && in == 16) layer_narrow<2>(S, ldx, o, x, w, b, y, relu);
+  else if (o < 8 && in == 8) layer_narrow<1>(S, ldx, o, x, w, b, y, relu);
   else layer_generic(S, in, ldx, o, x, w, wt, b, y, relu);
 }
 
@@ -207,7 +245,7 @@ Tree to_tree(const TreeArgs& a) { return Tree{(int)a.depth, (int)a.start_level, 
 
 extern "C" {
 
-int ngel_abi_version() { return 1; }
+int ngel_abi_version() { return 2; }
 
 // All finest voxels crossed by rays [t_near, t_far] (ray-grouped, front to back). Writes at most
 // cap hits; returns the number of hits (> cap: nothing past cap was written, call again).
@@ -356,33 +394,48 @@ inline void mlp_forward_keep(const Mlp& m, int B, const float* x, float* acts) {
   }
 }
 
-// gW (o, 8 NV) += sum_b g (B, o)[b, j] x (B, 8 NV)[b]; a row of gW stays in registers
-template <int NV>
-inline void outer_fixed(int B, int o, const float* g, const float* x, int ldx, float* gW, float* gb) {
+// gW (o, 8 NV) += sum_b g (B, o)[b, j] x (B, 8 NV)[b]; JB rows of gW stay in registers
+template <int NV, int JB>
+inline void outer_fixed(int B, int o, int ldg, const float* g, const float* x, int ldx, float* gW, float* gb) {
   constexpr int I = 8 * NV;
-  for (int j = 0; j < o; ++j) {
-    v8 a[NV];
+  int j = 0;
+  for (; j + JB <= o; j += JB) {
+    v8 a[JB][NV];
+    float sb[JB];
 #pragma GCC unroll 16
-    for (int q = 0; q < NV; ++q) a[q] = ld8(gW + j * I + 8 * q);
-    float sb = 0.f;
+    for (int r = 0; r < JB; ++r) {
+      sb[r] = 0.f;
+#pragma GCC unroll 16
+      for (int q = 0; q < NV; ++q) a[r][q] = ld8(gW + (j + r) * I + 8 * q);
+    }
     for (int b = 0; b < B; ++b) {
-      const float gj = g[b * o + j];
-      sb += gj;
-      const v8 gv = v8{} + gj;
+      v8 xv[NV];
 #pragma GCC unroll 16
-      for (int q = 0; q < NV; ++q) a[q] += gv * ld8(x + b * ldx + 8 * q);
+      for (int q = 0; q < NV; ++q) xv[q] = ld8(x + b * ldx + 8 * q);
+#pragma GCC unroll 16
+      for (int r = 0; r < JB; ++r) {
+        const float gj = g[b * ldg + j + r];
+        sb[r] += gj;
+        const v8 gv = v8{} + gj;
+#pragma GCC unroll 16
+        for (int q = 0; q < NV; ++q) a[r][q] += gv * xv[q];
+      }
     }
 #pragma GCC unroll 16
-    for (int q = 0; q < NV; ++q) st8(gW + j * I + 8 * q, a[q]);
-    gb[j] += sb;
+    for (int r = 0; r < JB; ++r) {
+#pragma GCC unroll 16
+      for (int q = 0; q < NV; ++q) st8(gW + (j + r) * I + 8 * q, a[r][q]);
+      gb[j + r] += sb[r];
+    }
   }
+  if (JB > 1 && j < o) outer_fixed<NV, 1>(B, o - j, ldg, g + j, x, ldx, gW + j * I, gb + j);
 }
 
 inline void outer(int B, int o, int in, const float* g, const float* x, int ldx, float* gW, float* gb) {
-  if (in == 32) return outer_fixed<4>(B, o, g, x, ldx, gW, gb);
-  if (in == 8) return outer_fixed<1>(B, o, g, x, ldx, gW, gb);
-  if (in == 16) return outer_fixed<2>(B, o, g, x, ldx, gW, gb);
-  if (in == 64) return outer_fixed<8>(B, o, g, x, ldx, gW, gb);
+  if (in == 32) return outer_fixed<4, 2>(B, o, o, g, x, ldx, gW, gb);
+  if (in == 8) return outer_fixed<1, 8>(B, o, o, g, x, ldx, gW, gb);
+  if (in == 16) return outer_fixed<2, 4>(B, o, o, g, x, ldx, gW, gb);
+  if (in == 64) return outer_fixed<8, 1>(B, o, o, g, x, ldx, gW, gb);
   for (int j = 0; j < o; ++j)
     for (int b = 0; b < B; ++b) {
       const float gj = g[b * o + j];
@@ -494,6 +547,230 @@ void ngel_decode_bwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* co
     }
   }
   delete[] acts;
+}
+
+}  // extern "C"
+
+// ---------------------------------------------------------------------------- fused training render
+// One training render of ray-grouped voxel hits (forward and backward), fused per ray: the no-grad
+// occupancy pass decides per sample whether its weight w = T o exceeds eps (T the exclusive
+// transmittance, in double, as ngel_occupancy_stop), keeps z and the occupancy MLP's hidden
+// activations of the kept samples, decodes colour for them only (activations kept), and composites
+// depth / acc / colour per ray (the render of ngel.render.volume.render_packed_skip). The backward
+// goes through the kept samples only (their occupancy, including its effect on the transmittance of
+// every later sample, and their colour), with the stored activations (nothing recomputed).
+namespace {
+
+struct Kept {  // per kept sample, compacted (capacity cap): z (cap, D); hidden layer l of MLP m: (cap, width)
+  int64_t* idx;      // sample index h * K + k within the part
+  float* z;
+  float* ao;         // occupancy MLP hidden activations, layer l at ao + cap * off_o[l]
+  float* ac;         // colour MLP hidden activations, layer l at ac + cap * off_c[l]
+  float* occ;        // o of the kept sample
+  float* rgb;        // (cap, 3) colour
+  float* tr;         // T (exclusive transmittance) of the kept sample
+};
+
+inline void hidden_offsets(const Mlp& m, int64_t* off) {  // off[l]: floats of the hidden layers before l
+  off[0] = 0;
+  for (int l = 0; l + 1 < m.n_layers; ++l) off[l + 1] = off[l] + m.dims[l + 1];
+}
+
+// forward of S <= kMaxBlock samples; hidden layer l's output at buf[l] (S, dims[l+1]); out (S, dims[n])
+inline void mlp_forward_layers(const Mlp& m, int S, const float* x, float (*buf)[kMaxBlock * kMaxWidth], float* out) {
+  const float* cur = x + m.x_off;
+  for (int l = 0; l < m.n_layers; ++l) {
+    const bool last = l == m.n_layers - 1;
+    float* y = last ? out : buf[l];
+    layer(S, (int)m.dims[l], (int)m.dims[l + 1], cur, m.wt[l], m.w[l], m.b[l], y, !last, l ? (int)m.dims[l] : m.ldx);
+    cur = y;
+  }
+}
+
+// backward of one MLP for B kept samples with stored activations (layer l's output rows at act[l],
+// contiguous (B, dims[l+1])); g_out (B, dims[n]) w.r.t. the pre-sigmoid output; accumulates the
+// parameter gradients into gp, writes g_x (B, dims[0])
+inline void mlp_backward_stored(const Mlp& m, int B, const float* x, const float* const* act, const float* g_out,
+                                float* gp, float* g_x) {
+  alignas(64) float gbuf[2][kB * kMaxWidth];
+  const int n = m.n_layers;
+  int64_t off[17];
+  off[0] = 0;
+  for (int l = 0; l < n; ++l) off[l + 1] = off[l] + m.dims[l + 1] * m.dims[l] + m.dims[l + 1];
+  const float* g = g_out;
+  for (int l = n - 1; l >= 0; --l) {
+    const int in = (int)m.dims[l], o = (int)m.dims[l + 1];
+    const float* xin = l ? act[l - 1] : x + m.x_off;
+    float* gW = gp + off[l];
+    outer(B, o, in, g, xin, l ? in : m.ldx, gW, gW + (int64_t)o * in);
+    if (l == 0 && g_x == nullptr) break;
+    float* gx = l ? gbuf[l & 1] : g_x;
+    layer(B, o, in, g, m.w[l], m.wt[l], kZeros, gx, false);
+    if (l) for (int q = 0; q < B * in; ++q) gx[q] = xin[q] > 0.f ? gx[q] : 0.f;
+    g = gx;
+  }
+}
+
+}  // namespace
+
+extern "C" {
+
+// Forward over one part of ray-grouped hits (hit_ray (H,) non-decreasing; per-ray outputs indexed by
+// hit_ray, zero on entry; parts hold whole rays): u (H, 3, K), t (H, K). eps > 0: a sample is kept when its weight exceeds eps, and a ray's hits after
+// its transmittance falls below eps are not decoded (occupancy 0); eps <= 0: every sample is kept.
+// Writes occ_all, tr_all (H * K,), the kept samples (capacity H * K) and per ray depth, acc, rgb (3),
+// var_sum (sum o (1 - o)). Returns the number kept.
+int64_t ngel_train_fwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* col_a, int64_t H, int64_t K,
+                       const int64_t* voxel, const float* u, const float* t, const int64_t* hit_ray, float eps, float* occ_all, float* tr_all, int64_t* k_idx, float* k_z, float* k_ao,
+                       float* k_ac, float* k_occ, float* k_rgb, float* k_tr, float* depth, float* acc, float* rgb,
+                       float* var_sum) {
+  const Feat f = to_feat(*fa);
+  const Mlp mo = to_mlp(*occ_a), mc = to_mlp(*col_a);
+  const int D = f.dim;
+  const int64_t cap = H * K;
+  int64_t off_o[17], off_c[17];
+  hidden_offsets(mo, off_o);
+  hidden_offsets(mc, off_c);
+  const bool keep_all = !(eps > 0);
+  const double log_min = keep_all ? -INFINITY : std::log((double)eps);
+  const float clamp_hi = (float)(1.0 - 1e-6);
+  alignas(64) static thread_local float z[kMaxBlock * kMaxWidth];
+  alignas(64) static thread_local float buf[16][kMaxBlock * kMaxWidth];
+  float o[kMaxBlock * 8];
+  int64_t nk = 0;
+  double log_t = 0.0;
+  for (int64_t h = 0; h < H; ++h) {
+    if (h == 0 || hit_ray[h] != hit_ray[h - 1]) log_t = 0.0;
+    const int64_t r = hit_ray[h];
+    if (log_t <= log_min) {
+      for (int64_t k = 0; k < K; ++k) { occ_all[h * K + k] = 0.f; tr_all[h * K + k] = (float)std::exp(log_t); }
+      continue;
+    }
+    const float* uh = u + h * 3 * K;
+    interp_block(f, voxel[h], (int)K, uh, uh + K, uh + 2 * K, z);
+    mlp_forward_layers(mo, (int)K, z, buf, o);
+    for (int64_t k = 0; k < K; ++k) {
+      const int64_t s = h * K + k;
+      const float oo = sigmoid(o[k]);
+      const float T = (float)std::exp(log_t);
+      const float w = T * oo;
+      occ_all[s] = oo;
+      tr_all[s] = T;
+      log_t += (double)std::log1p(-std::fmin(oo, clamp_hi));
+      depth[r] += w * t[s];
+      acc[r] += w;
+      var_sum[r] += oo * (1 - oo);
+      if (keep_all || w > eps) {
+        k_idx[nk] = s;
+        std::memcpy(k_z + nk * D, z + k * D, sizeof(float) * D);
+        for (int l = 0; l + 1 < mo.n_layers; ++l) {
+          const int wd = (int)mo.dims[l + 1];
+          std::memcpy(k_ao + cap * off_o[l] + nk * wd, buf[l] + k * wd, sizeof(float) * wd);
+        }
+        k_occ[nk] = oo;
+        k_tr[nk] = T;
+        ++nk;
+      }
+    }
+  }
+  // colour of the kept samples (blocks of kMaxBlock), activations kept
+  float cc[kMaxBlock * 8];
+  for (int64_t s0 = 0; s0 < nk; s0 += kMaxBlock) {
+    const int B = (int)(nk - s0 < kMaxBlock ? nk - s0 : kMaxBlock);
+    mlp_forward_layers(mc, B, k_z + s0 * D, buf, cc);
+    for (int l = 0; l + 1 < mc.n_layers; ++l) {
+      const int wd = (int)mc.dims[l + 1];
+      std::memcpy(k_ac + cap * off_c[l] + s0 * wd, buf[l], sizeof(float) * wd * B);
+    }
+    for (int b = 0; b < B; ++b) {
+      const int64_t q = s0 + b;
+      const int64_t r = hit_ray[k_idx[q] / K];
+      const float w = k_tr[q] * k_occ[q];
+      for (int c = 0; c < 3; ++c) {
+        const float cv = sigmoid(cc[3 * b + c]);
+        k_rgb[3 * q + c] = cv;
+        rgb[3 * r + c] += w * cv;
+      }
+    }
+  }
+  return nk;
+}
+
+// Backward of ngel_train_fwd for one part: g_depth, g_acc (R,), g_rgb (R, 3) -> accumulates into
+// g_feat (N_corners, D) and the flat parameter gradients of both MLPs (per layer gW (out, in), gb (out)).
+void ngel_train_bwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* col_a, int64_t H, int64_t K,
+                    const int64_t* voxel, const float* u, const float* t, const int64_t* hit_ray, const float* occ_all, const float* tr_all, int64_t nk, const int64_t* k_idx, const float* k_z,
+                    const float* k_ao, const float* k_ac, const float* k_occ, const float* k_rgb, const float* g_depth,
+                    const float* g_acc, const float* g_rgb, float* g_feat, float* gp_occ, float* gp_col) {
+  const Feat f = to_feat(*fa);
+  const Mlp mo = to_mlp(*occ_a), mc = to_mlp(*col_a);
+  const int D = f.dim;
+  const int64_t cap = H * K;
+  const float clamp_hi = (float)(1.0 - 1e-6);
+  int64_t off_o[17], off_c[17];
+  hidden_offsets(mo, off_o);
+  hidden_offsets(mc, off_c);
+  // 1. composite backward, per ray from back to front: g wrt the kept samples' o and colour
+  float* g_o = new float[nk > 0 ? nk : 1];
+  float* g_c = new float[nk > 0 ? 3 * nk : 1];
+  int64_t q = nk - 1;  // kept samples are in sample order: walk them backwards with the samples
+  int64_t h_end = H;
+  while (h_end > 0) {
+    int64_t h_beg = h_end - 1;
+    while (h_beg > 0 && hit_ray[h_beg - 1] == hit_ray[h_end - 1]) --h_beg;
+    const int64_t r = hit_ray[h_beg];
+    const float gd = g_depth[r], ga = g_acc[r], gr = g_rgb[3 * r], gg = g_rgb[3 * r + 1], gb = g_rgb[3 * r + 2];
+    double suffix = 0.0;  // sum over later samples i of w_i G_i
+    for (int64_t s = h_end * K - 1; s >= h_beg * K; --s) {
+      const float oo = occ_all[s], w = tr_all[s] * oo;
+      float G = gd * t[s] + ga;
+      const bool kept = q >= 0 && k_idx[q] == s;
+      if (kept) {
+        const float* c = k_rgb + 3 * q;
+        G += gr * c[0] + gg * c[1] + gb * c[2];
+        const float dt = oo <= clamp_hi ? (float)(suffix / (1.0 - (double)oo)) : 0.f;
+        g_o[q] = (tr_all[s] * G - dt) * oo * (1 - oo);  // w.r.t. the pre-sigmoid logit
+        g_c[3 * q] = w * gr * c[0] * (1 - c[0]);
+        g_c[3 * q + 1] = w * gg * c[1] * (1 - c[1]);
+        g_c[3 * q + 2] = w * gb * c[2] * (1 - c[2]);
+        --q;
+      }
+      suffix += (double)w * G;
+    }
+    h_end = h_beg;
+  }
+  // 2. both MLPs' backward over blocks of kept samples, then the corner scatter
+  alignas(64) float gz[kB * kMaxWidth], gz2[kB * kMaxWidth];
+  float cw[8 * 8];
+  const float* act_o[16];
+  const float* act_c[16];
+  for (int64_t s0 = 0; s0 < nk; s0 += kB) {
+    const int B = (int)(nk - s0 < kB ? nk - s0 : kB);
+    const float* zb = k_z + s0 * D;
+    for (int l = 0; l + 1 < mo.n_layers; ++l) act_o[l] = k_ao + cap * off_o[l] + s0 * mo.dims[l + 1];
+    for (int l = 0; l + 1 < mc.n_layers; ++l) act_c[l] = k_ac + cap * off_c[l] + s0 * mc.dims[l + 1];
+    mlp_backward_stored(mo, B, zb, act_o, g_o + s0, gp_occ, gz);
+    mlp_backward_stored(mc, B, zb, act_c, g_c + 3 * s0, gp_col, gz2);
+    const int n1 = (int)mo.dims[0], n2 = (int)mc.dims[0];
+    for (int b = 0; b < B; ++b) {
+      const int64_t s = k_idx[s0 + b], h = s / K, k = s % K;
+      const int64_t v = voxel[h];
+      const float* uh = u + h * 3 * K;
+      corner_weights(f, v, uh[k], uh[K + k], uh[2 * K + k], cw);
+      const int64_t* rows = f.rows + v * 8 * f.n_levels;
+      float gs[kMaxWidth];
+      for (int d = 0; d < D; ++d) gs[d] = 0.f;
+      for (int d = 0; d < n1; ++d) gs[mo.x_off + d] += gz[b * n1 + d];
+      for (int d = 0; d < n2; ++d) gs[mc.x_off + d] += gz2[b * n2 + d];
+      for (int c = 0; c < 8 * f.n_levels; ++c) {
+        float* gf = g_feat + rows[c] * D;
+        const float wq = cw[c];
+        for (int d = 0; d < D; ++d) gf[d] += wq * gs[d];
+      }
+    }
+  }
+  delete[] g_o;
+  delete[] g_c;
 }
 
 }  // extern "C"

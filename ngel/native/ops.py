@@ -329,3 +329,114 @@ def decode_train(features: CornerFeatures, decoders: nn.Module, voxel: torch.Ten
     params = [t for m in _linears(decoders.occ) + _linears(decoders.col) for t in (m.weight, m.bias)]
     return _FusedDecode.apply(voxel.contiguous().long(), u.contiguous(), (_feat(features), mo, mc), features.weight,
                               *params)
+
+
+def _split_bounds(n: int, groups: torch.Tensor) -> list[tuple[int, int]]:
+    """The (lo, hi) parts :func:`_run_split` uses for ``n`` items grouped by ``groups``."""
+    parts = min(_threads(), max(1, n // MIN_SPLIT))
+    if parts <= 1:
+        return [(0, n)]
+    inner = torch.searchsorted(groups, groups[torch.tensor([n * i // parts for i in range(1, parts)])]).tolist()
+    b = [0, *inner, n]
+    return [(b[i], b[i + 1]) for i in range(parts) if b[i + 1] > b[i]]
+
+
+def _run_parts(bounds: list[tuple[int, int]], fn) -> list:
+    """fn(lo, hi) for each part, in the native thread pool (ctypes releases the GIL)."""
+    global _pool
+    if len(bounds) <= 1:
+        return [fn(lo, hi) for lo, hi in bounds]
+    if _pool is None or _pool._max_workers < len(bounds):
+        _pool = ThreadPoolExecutor(max_workers=len(bounds), thread_name_prefix="ngel-native")
+    return [f.result() for f in [_pool.submit(fn, lo, hi) for lo, hi in bounds]]
+
+
+def _hidden(mlp: _Packed) -> int:
+    """Floats of hidden activations per sample of an MLP (the widths of all but its last layer)."""
+    return int(mlp.keep[0][1:-1].sum())
+
+
+class _FusedTrainRender(torch.autograd.Function):
+    """Per-ray (depth, rgb, acc, var_sum, n_kept) of the training render with weight-based sample
+    skipping (``ngel_train_fwd``), gradients for the feature table and every decoder parameter
+    through the kept samples (``ngel_train_bwd``, from the activations the forward kept)."""
+
+    @staticmethod
+    def forward(ctx, hit_ray, voxel, ut, t, eps, n_rays, packs, weight, *params):
+        feat, mo, mc = packs
+        lib = native.lib()
+        assert lib is not None
+        h, k = t.shape
+        dim, ao, ac = feat.args.dim, _hidden(mo), _hidden(mc)
+        occ_all, tr_all = torch.empty(h * k), torch.empty(h * k)
+        depth, acc, var, rgb = torch.zeros(n_rays), torch.zeros(n_rays), torch.zeros(n_rays), torch.zeros(n_rays, 3)
+        out = [depth, acc, rgb, var]
+
+        def part(lo: int, hi: int):
+            cap = (hi - lo) * k
+            kb = [torch.empty(cap, dtype=torch.int64), torch.empty(cap, dim), torch.empty(max(1, cap * ao)),
+                  torch.empty(max(1, cap * ac)), torch.empty(cap), torch.empty(cap, 3), torch.empty(cap)]
+            nk = lib.ngel_train_fwd(feat.ref, mo.ref, mc.ref, hi - lo, k, _ptr(voxel) + 8 * lo, _ptr(ut) + 12 * k * lo,
+                                    _ptr(t) + 4 * k * lo, _ptr(hit_ray) + 8 * lo, eps, _ptr(occ_all) + 4 * k * lo,
+                                    _ptr(tr_all) + 4 * k * lo, *(_ptr(b) for b in kb), *(_ptr(o) for o in out))
+            return lo, hi, int(nk), kb
+
+        parts = _run_parts(_split_bounds(h, hit_ray), part)
+        ctx.save_for_backward(hit_ray, voxel, ut, t, occ_all, tr_all)
+        ctx.parts, ctx.packs, ctx.n_rows = parts, packs, weight.shape[0]
+        ctx.shapes = [p.shape for p in params]
+        ctx.mark_non_differentiable(var)
+        return depth, rgb, acc, var, torch.tensor(sum(p[2] for p in parts))
+
+    @staticmethod
+    def backward(ctx, g_depth, g_rgb, g_acc, _g_var, _g_n):
+        hit_ray, voxel, ut, t, occ_all, tr_all = ctx.saved_tensors
+        feat, mo, mc = ctx.packs
+        lib = native.lib()
+        assert lib is not None
+        k, dim, n_rays = t.shape[1], feat.args.dim, g_depth.shape[0] if g_depth is not None else g_rgb.shape[0]
+        gs = [torch.zeros(n_rays) if g_depth is None else g_depth.contiguous(),
+              torch.zeros(n_rays) if g_acc is None else g_acc.contiguous(),
+              torch.zeros(n_rays, 3) if g_rgb is None else g_rgb.contiguous()]
+        n_o = sum(p.numel() for p in ctx.shapes[:2 * mo.args.n_layers])
+        n_c = sum(p.numel() for p in ctx.shapes[2 * mo.args.n_layers:])
+        by_lo = {p[0]: p for p in ctx.parts}
+
+        def part(lo: int, hi: int):
+            _, _, nk, kb = by_lo[lo]
+            gf, go, gc = torch.zeros(ctx.n_rows, dim), torch.zeros(n_o), torch.zeros(n_c)
+            lib.ngel_train_bwd(feat.ref, mo.ref, mc.ref, hi - lo, k, _ptr(voxel) + 8 * lo, _ptr(ut) + 12 * k * lo,
+                               _ptr(t) + 4 * k * lo, _ptr(hit_ray) + 8 * lo, _ptr(occ_all) + 4 * k * lo,
+                               _ptr(tr_all) + 4 * k * lo, nk, *(_ptr(b) for b in kb[:6]), *(_ptr(g) for g in gs),
+                               _ptr(gf), _ptr(go), _ptr(gc))
+            return gf, go, gc
+
+        outs = _run_parts([(p[0], p[1]) for p in ctx.parts], part)
+        gf, go, gc = (torch.stack([o[i] for o in outs]).sum(0) if len(outs) > 1 else outs[0][i] for i in range(3))
+        flat = torch.cat([go, gc])
+        grads, off = [], 0
+        for shp in ctx.shapes:
+            grads.append(flat[off:off + shp.numel()].view(shp))
+            off += shp.numel()
+        return (None, None, None, None, None, None, None, gf, *grads)
+
+
+def train_render(features: CornerFeatures, decoders: nn.Module, hit_ray: torch.Tensor, voxel: torch.Tensor,
+                 u: torch.Tensor, t: torch.Tensor, n_rays: int, eps: float):
+    """Differentiable training render of K samples in each of H ray-grouped voxel hits (``hit_ray``,
+    ``voxel`` (H,), local coordinates ``u`` (H, K, 3), depths ``t`` (H, K)) with weight-based sample
+    skipping: every sample's occupancy enters transmittance, depth and acc; samples whose weight
+    exceeds ``eps`` get colour and gradients (the values of
+    :func:`ngel.render.volume.render_packed_skip`; a ray's hits past the one where its
+    transmittance falls below ``eps`` are not decoded: occupancy 0). ``eps`` <= 0: every sample is
+    kept and decoded (the full render). Returns per-ray ``(depth, rgb (R, 3), acc, var_sum,
+    n_kept)`` (var_sum: sum o (1 - o), not differentiable; n_kept: a 0-d int64 tensor) or None."""
+    lib = native.lib()
+    mlps = _mlps(decoders, features.feature_dim) if lib is not None else None
+    if mlps is None or not _cpu_f32(u, t) or not _feat_ok(features) or u.shape[1] > MAX_BLOCK:
+        return None
+    mo, mc = mlps
+    params = [p for m in _linears(decoders.occ) + _linears(decoders.col) for p in (m.weight, m.bias)]
+    ut = u.transpose(1, 2).contiguous()
+    return _FusedTrainRender.apply(hit_ray.contiguous().long(), voxel.contiguous().long(), ut, t.contiguous(), float(eps),
+                                   int(n_rays), (_feat(features), mo, mc), features.weight, *params)
