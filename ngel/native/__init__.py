@@ -125,9 +125,9 @@ def _declare(cdll: ctypes.CDLL) -> None:
     cdll.ngel_decode_bwd.restype = None
     cdll.ngel_decode_bwd.argtypes = [vp, vp, vp, i64, vp, vp, vp, vp, vp, vp, vp, vp, vp, vp]
     cdll.ngel_train_fwd.restype = i64
-    cdll.ngel_train_fwd.argtypes = [vp, vp, vp, i64, i64, vp, vp, vp, vp, f32] + [vp] * 13
+    cdll.ngel_train_fwd.argtypes = [vp, vp, vp, i64, i64, vp, vp, vp, vp, f32, i64] + [vp] * 13
     cdll.ngel_train_bwd.restype = None
-    cdll.ngel_train_bwd.argtypes = [vp, vp, vp, i64, i64, vp, vp, vp, vp, vp, vp, i64] + [vp] * 12
+    cdll.ngel_train_bwd.argtypes = [vp, vp, vp, i64, i64, vp, vp, vp, vp, vp, vp, i64, i64] + [vp] * 12
 
 
 def main() -> int:

@@ -571,6 +571,14 @@ struct Kept {  // per kept sample, compacted (capacity cap): z (cap, D); hidden 
   float* tr;         // T (exclusive transmittance) of the kept sample
 };
 
+inline void copy_row(float* dst, const float* src, int n) {  // n floats (whole vectors where n % 8 == 0)
+  if (n % 8 == 0) {
+    for (int i = 0; i < n; i += 8) st8(dst + i, ld8(src + i));
+  } else {
+    for (int i = 0; i < n; ++i) dst[i] = src[i];
+  }
+}
+
 inline void hidden_offsets(const Mlp& m, int64_t* off) {  // off[l]: floats of the hidden layers before l
   off[0] = 0;
   for (int l = 0; l + 1 < m.n_layers; ++l) off[l + 1] = off[l] + m.dims[l + 1];
@@ -618,32 +626,32 @@ extern "C" {
 // Forward over one part of ray-grouped hits (hit_ray (H,) non-decreasing; per-ray outputs indexed by
 // hit_ray, zero on entry; parts hold whole rays): u (H, 3, K), t (H, K). eps > 0: a sample is kept when its weight exceeds eps, and a ray's hits after
 // its transmittance falls below eps are not decoded (occupancy 0); eps <= 0: every sample is kept.
-// Writes occ_all, tr_all (H * K,), the kept samples (capacity H * K) and per ray depth, acc, rgb (3),
+// Writes occ_all, tr_all (H * K,), the kept samples (capacity cap >= H * K: hidden layer l of an MLP at
+// k_a + cap * (widths of the layers before l)) and per ray depth, acc, rgb (3),
 // var_sum (sum o (1 - o)). Returns the number kept.
 int64_t ngel_train_fwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* col_a, int64_t H, int64_t K,
-                       const int64_t* voxel, const float* u, const float* t, const int64_t* hit_ray, float eps, float* occ_all, float* tr_all, int64_t* k_idx, float* k_z, float* k_ao,
+                       const int64_t* voxel, const float* u, const float* t, const int64_t* hit_ray, float eps, int64_t cap, float* occ_all, float* tr_all, int64_t* k_idx, float* k_z, float* k_ao,
                        float* k_ac, float* k_occ, float* k_rgb, float* k_tr, float* depth, float* acc, float* rgb,
                        float* var_sum) {
   const Feat f = to_feat(*fa);
   const Mlp mo = to_mlp(*occ_a), mc = to_mlp(*col_a);
   const int D = f.dim;
-  const int64_t cap = H * K;
   int64_t off_o[17], off_c[17];
   hidden_offsets(mo, off_o);
   hidden_offsets(mc, off_c);
   const bool keep_all = !(eps > 0);
-  const double log_min = keep_all ? -INFINITY : std::log((double)eps);
+  const double t_min = keep_all ? -1.0 : (double)eps;  // a ray stops once T <= t_min
   const float clamp_hi = (float)(1.0 - 1e-6);
   alignas(64) static thread_local float z[kMaxBlock * kMaxWidth];
   alignas(64) static thread_local float buf[16][kMaxBlock * kMaxWidth];
   float o[kMaxBlock * 8];
   int64_t nk = 0;
-  double log_t = 0.0;
+  double tr = 1.0;  // transmittance, a running product in double
   for (int64_t h = 0; h < H; ++h) {
-    if (h == 0 || hit_ray[h] != hit_ray[h - 1]) log_t = 0.0;
+    if (h == 0 || hit_ray[h] != hit_ray[h - 1]) tr = 1.0;
     const int64_t r = hit_ray[h];
-    if (log_t <= log_min) {
-      for (int64_t k = 0; k < K; ++k) { occ_all[h * K + k] = 0.f; tr_all[h * K + k] = (float)std::exp(log_t); }
+    if (tr <= t_min) {
+      for (int64_t k = 0; k < K; ++k) { occ_all[h * K + k] = 0.f; tr_all[h * K + k] = (float)tr; }
       continue;
     }
     const float* uh = u + h * 3 * K;
@@ -652,20 +660,20 @@ int64_t ngel_train_fwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* 
     for (int64_t k = 0; k < K; ++k) {
       const int64_t s = h * K + k;
       const float oo = sigmoid(o[k]);
-      const float T = (float)std::exp(log_t);
+      const float T = (float)tr;
       const float w = T * oo;
       occ_all[s] = oo;
       tr_all[s] = T;
-      log_t += (double)std::log1p(-std::fmin(oo, clamp_hi));
+      tr *= 1.0 - (double)std::fmin(oo, clamp_hi);
       depth[r] += w * t[s];
       acc[r] += w;
       var_sum[r] += oo * (1 - oo);
       if (keep_all || w > eps) {
         k_idx[nk] = s;
-        std::memcpy(k_z + nk * D, z + k * D, sizeof(float) * D);
+        copy_row(k_z + nk * D, z + k * D, D);
         for (int l = 0; l + 1 < mo.n_layers; ++l) {
           const int wd = (int)mo.dims[l + 1];
-          std::memcpy(k_ao + cap * off_o[l] + nk * wd, buf[l] + k * wd, sizeof(float) * wd);
+          copy_row(k_ao + cap * off_o[l] + nk * wd, buf[l] + k * wd, wd);
         }
         k_occ[nk] = oo;
         k_tr[nk] = T;
@@ -699,13 +707,12 @@ int64_t ngel_train_fwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* 
 // Backward of ngel_train_fwd for one part: g_depth, g_acc (R,), g_rgb (R, 3) -> accumulates into
 // g_feat (N_corners, D) and the flat parameter gradients of both MLPs (per layer gW (out, in), gb (out)).
 void ngel_train_bwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* col_a, int64_t H, int64_t K,
-                    const int64_t* voxel, const float* u, const float* t, const int64_t* hit_ray, const float* occ_all, const float* tr_all, int64_t nk, const int64_t* k_idx, const float* k_z,
+                    const int64_t* voxel, const float* u, const float* t, const int64_t* hit_ray, const float* occ_all, const float* tr_all, int64_t cap, int64_t nk, const int64_t* k_idx, const float* k_z,
                     const float* k_ao, const float* k_ac, const float* k_occ, const float* k_rgb, const float* g_depth,
                     const float* g_acc, const float* g_rgb, float* g_feat, float* gp_occ, float* gp_col) {
   const Feat f = to_feat(*fa);
   const Mlp mo = to_mlp(*occ_a), mc = to_mlp(*col_a);
   const int D = f.dim;
-  const int64_t cap = H * K;
   const float clamp_hi = (float)(1.0 - 1e-6);
   int64_t off_o[17], off_c[17];
   hidden_offsets(mo, off_o);
@@ -762,10 +769,18 @@ void ngel_train_bwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* col
       for (int d = 0; d < D; ++d) gs[d] = 0.f;
       for (int d = 0; d < n1; ++d) gs[mo.x_off + d] += gz[b * n1 + d];
       for (int d = 0; d < n2; ++d) gs[mc.x_off + d] += gz2[b * n2 + d];
-      for (int c = 0; c < 8 * f.n_levels; ++c) {
-        float* gf = g_feat + rows[c] * D;
-        const float wq = cw[c];
-        for (int d = 0; d < D; ++d) gf[d] += wq * gs[d];
+      if (D == 8) {
+        const v8 g8 = ld8(gs);
+        for (int c = 0; c < 8 * f.n_levels; ++c) {
+          float* gf = g_feat + rows[c] * 8;
+          st8(gf, ld8(gf) + cw[c] * g8);
+        }
+      } else {
+        for (int c = 0; c < 8 * f.n_levels; ++c) {
+          float* gf = g_feat + rows[c] * D;
+          const float wq = cw[c];
+          for (int d = 0; d < D; ++d) gf[d] += wq * gs[d];
+        }
       }
     }
   }

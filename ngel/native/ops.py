@@ -351,6 +351,25 @@ def _run_parts(bounds: list[tuple[int, int]], fn) -> list:
     return [f.result() for f in [_pool.submit(fn, lo, hi) for lo, hi in bounds]]
 
 
+_free_kept: list[list[torch.Tensor]] = []  # kept-sample buffers returned by a finished backward
+MAX_FREE_KEPT = 4
+
+
+def _kept_buffers(cap: int, dim: int, ao: int, ac: int) -> list[torch.Tensor]:
+    """Buffers of ``ngel_train_fwd``'s kept samples (index, z, both MLPs' hidden activations, o,
+    colour, T) for at least ``cap`` samples: a free set of the same widths when one is large enough
+    (reused: no page faults for fresh memory every iteration), else new ones (25 % headroom)."""
+    for i, kb in enumerate(_free_kept):
+        if kb[0].numel() >= cap and kb[1].shape[1] == dim and kb[2].numel() == max(1, kb[0].numel() * ao) \
+                and kb[3].numel() == max(1, kb[0].numel() * ac):
+            return _free_kept.pop(i)
+    if len(_free_kept) >= MAX_FREE_KEPT:
+        _free_kept.pop(0)
+    cap = max(1024, cap + cap // 4)
+    return [torch.empty(cap, dtype=torch.int64), torch.empty(cap, dim), torch.empty(max(1, cap * ao)),
+            torch.empty(max(1, cap * ac)), torch.empty(cap), torch.empty(cap, 3), torch.empty(cap)]
+
+
 def _hidden(mlp: _Packed) -> int:
     """Floats of hidden activations per sample of an MLP (the widths of all but its last layer)."""
     return int(mlp.keep[0][1:-1].sum())
@@ -373,11 +392,10 @@ class _FusedTrainRender(torch.autograd.Function):
         out = [depth, acc, rgb, var]
 
         def part(lo: int, hi: int):
-            cap = (hi - lo) * k
-            kb = [torch.empty(cap, dtype=torch.int64), torch.empty(cap, dim), torch.empty(max(1, cap * ao)),
-                  torch.empty(max(1, cap * ac)), torch.empty(cap), torch.empty(cap, 3), torch.empty(cap)]
+            kb = _kept_buffers((hi - lo) * k, dim, ao, ac)
+            cap = kb[0].numel()
             nk = lib.ngel_train_fwd(feat.ref, mo.ref, mc.ref, hi - lo, k, _ptr(voxel) + 8 * lo, _ptr(ut) + 12 * k * lo,
-                                    _ptr(t) + 4 * k * lo, _ptr(hit_ray) + 8 * lo, eps, _ptr(occ_all) + 4 * k * lo,
+                                    _ptr(t) + 4 * k * lo, _ptr(hit_ray) + 8 * lo, eps, cap, _ptr(occ_all) + 4 * k * lo,
                                     _ptr(tr_all) + 4 * k * lo, *(_ptr(b) for b in kb), *(_ptr(o) for o in out))
             return lo, hi, int(nk), kb
 
@@ -407,11 +425,14 @@ class _FusedTrainRender(torch.autograd.Function):
             gf, go, gc = torch.zeros(ctx.n_rows, dim), torch.zeros(n_o), torch.zeros(n_c)
             lib.ngel_train_bwd(feat.ref, mo.ref, mc.ref, hi - lo, k, _ptr(voxel) + 8 * lo, _ptr(ut) + 12 * k * lo,
                                _ptr(t) + 4 * k * lo, _ptr(hit_ray) + 8 * lo, _ptr(occ_all) + 4 * k * lo,
-                               _ptr(tr_all) + 4 * k * lo, nk, *(_ptr(b) for b in kb[:6]), *(_ptr(g) for g in gs),
-                               _ptr(gf), _ptr(go), _ptr(gc))
+                               _ptr(tr_all) + 4 * k * lo, kb[0].numel(), nk, *(_ptr(b) for b in kb[:6]),
+                               *(_ptr(g) for g in gs), _ptr(gf), _ptr(go), _ptr(gc))
             return gf, go, gc
 
         outs = _run_parts([(p[0], p[1]) for p in ctx.parts], part)
+        for p in ctx.parts:  # the activations are used up: their buffers serve the next forward
+            _free_kept.append(p[3])
+        ctx.parts = []
         gf, go, gc = (torch.stack([o[i] for o in outs]).sum(0) if len(outs) > 1 else outs[0][i] for i in range(3))
         flat = torch.cat([go, gc])
         grads, off = [], 0
