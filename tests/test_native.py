@@ -119,7 +119,7 @@ def test_train_step_native_and_torch_paths_agree(trained, monkeypatch):
 def test_fused_training_render_matches_torch(trained, monkeypatch):
     """The fused training render (ops.train_render): eps = 0 is the full differentiable render
     (values and gradients to float rounding); eps > 0 keeps the samples the torch skipping pass
-    keeps, within the early-stop bound, with the same gradients; used however many are kept."""
+    keeps, within the early-stop bound, with the same gradients."""
     batch, s = _samples(trained, 500)
     params = [trained.features.weight, *trained.decoders.parameters()]
 
@@ -138,7 +138,7 @@ def test_fused_training_render_matches_torch(trained, monkeypatch):
         assert (g_n - g_t).norm() <= 1e-4 * g_t.norm()
         eps = 1e-4
         trained.train_cfg.skip_weight = eps
-        trained.kept_fraction = 1.0  # the torch path would run the full render here; the fused one skips
+        trained.kept_fraction = 0.0
         skip_n, n_kept = training.render_samples_train(trained, s)
         assert n_kept < s.n_samples and trained.kept_fraction == n_kept / s.n_samples
         g_skip_n = grads(skip_n)

@@ -42,10 +42,12 @@ def test_weight_skipping_matches_full_render_and_gradients_on_trained_map():
     assert (g_pruned.norm() / g_full.norm() - 1).abs() < 0.05
 
 
-def test_young_map_uses_the_full_path_and_probes_again(monkeypatch):
+@pytest.mark.parametrize("native_lib", [True, False])
+def test_young_map_uses_the_full_path_and_probes_again(native_lib, monkeypatch):
     from ngel import native
 
-    monkeypatch.setattr(native, "_lib", None)  # the torch path (the fused native render always skips)
+    if not native_lib:
+        monkeypatch.setattr(native, "_lib", None)  # the torch path
     sm = make_submap()  # untrained: occupancy ~0.5, most samples carry weight
     batch = sm.sample_rays(sm.keyframe_ids, 200)
     samples = trace(sm, batch.origins, batch.dirs, batch.depth, jitter=True)

@@ -45,15 +45,16 @@ def render_samples_train(sm: SubMapState, samples: PackedSamples) -> tuple[RayRe
     only when few samples are kept (by operation count the pre-pass is about a sixth of a full
     iteration's decoder work): while the last measured kept fraction (``sm.kept_fraction``) is
     above ``SKIP_MAX_KEPT`` (a young map, occupancy still ~0.5 everywhere) the full path runs,
-    re-measured every ``SKIP_PROBE_EVERY`` iterations. With the native kernels the whole render
-    is one fused call per direction (:func:`field.render_train_native`: the pre-pass keeps the
-    activations of the samples it keeps, so skipping costs nothing extra and is always used)."""
+    re-measured every ``SKIP_PROBE_EVERY`` iterations. With the native kernels either render is one
+    fused call per direction (:func:`field.render_train_native`; the full one is eps = 0)."""
     eps = sm.train_cfg.skip_weight
-    fused = field.render_train_native(sm, samples, eps)
+    full = eps <= 0 or (sm.kept_fraction > SKIP_MAX_KEPT and bool(sm.n_iters % SKIP_PROBE_EVERY))
+    fused = field.render_train_native(sm, samples, 0.0 if full else eps)
     if fused is not None:
-        sm.kept_fraction = fused[1] / max(1, samples.n_samples)
+        if not full:
+            sm.kept_fraction = fused[1] / max(1, samples.n_samples)
         return fused
-    if eps <= 0 or (sm.kept_fraction > SKIP_MAX_KEPT and sm.n_iters % SKIP_PROBE_EVERY):
+    if full:
         return render_samples(sm, samples), samples.n_samples
     hits, k = samples.hits, samples.t.shape[1]
     ray_id, t = samples.sample_ray_id(), samples.t.reshape(-1)

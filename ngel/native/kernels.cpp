@@ -25,6 +25,15 @@ inline v8 ld8(const float* p) { v8 r; __builtin_memcpy(&r, p, sizeof(r)); return
 inline void st8(float* p, v8 v) { __builtin_memcpy(p, &v, sizeof(v)); }
 inline v8 relu8(v8 v) { const v8 z = {}; return v > z ? v : z; }
 
+inline void copy_row(float* dst, const float* src, int n) {  // n floats (whole vectors where n % 8 == 0)
+  if (n % 8 == 0) {
+    for (int i = 0; i < n; i += 8) st8(dst + i, ld8(src + i));
+  } else {
+    for (int i = 0; i < n; ++i) dst[i] = src[i];
+  }
+}
+
+
 // y (S, 8 NV) = relu?(x (S, in) @ wt (in, 8 NV) + b), P samples at a time (P * NV accumulators,
 // kept in registers: independent FMA chains hide the latency)
 template <int NV, int P>
@@ -320,7 +329,7 @@ void ngel_render(const TreeArgs* ta, const FeatArgs* fa, const MlpArgs* occ_a, c
   const Tree tr = to_tree(*ta);
   const Feat f = to_feat(*fa);
   const Mlp mo = to_mlp(*occ_a), mc = to_mlp(*col_a);
-  const double log_min = min_transmittance > 0 ? std::log((double)min_transmittance) : -INFINITY;
+  const double t_min = min_transmittance > 0 ? (double)min_transmittance : -1.0;  // stop once T <= t_min
   const float clamp_hi = (float)(1.0 - 1e-6);
   const float* bmin_f = tr.bmin[tr.depth];
   alignas(64) float z[kMaxBlock * kMaxWidth];
@@ -331,11 +340,11 @@ void ngel_render(const TreeArgs* ta, const FeatArgs* fa, const MlpArgs* occ_a, c
     const float* ro = o + 3 * r;
     const float* rd = d + 3 * r;
     cursor_init(tr, c, ro, rd, near, far);
-    double log_t = 0.0;
+    double trans = 1.0;  // transmittance, a running product in double
     float dep = 0.f, ac = 0.f, vs = 0.f, cr = 0.f, cg = 0.f, cb = 0.f;
     int64_t nd = 0;
     int64_t v; float t_in, t_out;
-    while (log_t > log_min && cursor_next(tr, c, &v, &t_in, &t_out)) {
+    while (trans > t_min && cursor_next(tr, c, &v, &t_in, &t_out)) {
       const float* vm = bmin_f + 3 * v;
       const float ax = (ro[0] - vm[0]) * voxel_size_inv, ay = (ro[1] - vm[1]) * voxel_size_inv, az = (ro[2] - vm[2]) * voxel_size_inv;
       const float bx = rd[0] * voxel_size_inv, by = rd[1] * voxel_size_inv, bz = rd[2] * voxel_size_inv;
@@ -352,13 +361,13 @@ void ngel_render(const TreeArgs* ta, const FeatArgs* fa, const MlpArgs* occ_a, c
       int nk = 0;
       for (int k = 0; k < K; ++k) {
         const float oo = sigmoid(oc[k]);
-        const float w = (float)std::exp(log_t) * oo;
-        log_t += (double)std::log1p(-std::fmin(oo, clamp_hi));
+        const float w = (float)trans * oo;
+        trans *= 1.0 - (double)std::fmin(oo, clamp_hi);
         dep += w * ts[k];
         ac += w;
         vs += oo * (1 - oo);
         if (w > min_weight) {  // colour only where the weight matters
-          std::memcpy(zc + nk * f.dim, z + k * f.dim, sizeof(float) * f.dim);
+          copy_row(zc + nk * f.dim, z + k * f.dim, f.dim);
           wk[nk++] = w;
         }
       }
@@ -570,14 +579,6 @@ struct Kept {  // per kept sample, compacted (capacity cap): z (cap, D); hidden 
   float* rgb;        // (cap, 3) colour
   float* tr;         // T (exclusive transmittance) of the kept sample
 };
-
-inline void copy_row(float* dst, const float* src, int n) {  // n floats (whole vectors where n % 8 == 0)
-  if (n % 8 == 0) {
-    for (int i = 0; i < n; i += 8) st8(dst + i, ld8(src + i));
-  } else {
-    for (int i = 0; i < n; ++i) dst[i] = src[i];
-  }
-}
 
 inline void hidden_offsets(const Mlp& m, int64_t* off) {  // off[l]: floats of the hidden layers before l
   off[0] = 0;
