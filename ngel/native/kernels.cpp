@@ -453,9 +453,11 @@ inline void outer(int B, int o, int in, const float* g, const float* x, int ldx,
     }
 }
 
-// backward of one MLP for a block: g_out (B, dims[n]) w.r.t. the pre-sigmoid output; accumulates
-// the parameter gradients into gp (per layer gW (out, in) then gb (out)); writes g_x (B, dims[0])
-inline void mlp_backward(const Mlp& m, int B, const float* x, const float* acts, const float* g_out, float* gp, float* g_x) {
+// backward of one MLP for B kept samples with stored activations (layer l's output rows at act[l],
+// contiguous (B, dims[l+1])); g_out (B, dims[n]) w.r.t. the pre-sigmoid output; accumulates the
+// parameter gradients into gp, writes g_x (B, dims[0])
+inline void mlp_backward_stored(const Mlp& m, int B, const float* x, const float* const* act, const float* g_out,
+                                float* gp, float* g_x) {
   alignas(64) float gbuf[2][kB * kMaxWidth];
   const int n = m.n_layers;
   int64_t off[17];
@@ -464,14 +466,24 @@ inline void mlp_backward(const Mlp& m, int B, const float* x, const float* acts,
   const float* g = g_out;
   for (int l = n - 1; l >= 0; --l) {
     const int in = (int)m.dims[l], o = (int)m.dims[l + 1];
-    const float* xin = l ? acts + (l - 1) * kB * kMaxWidth : x + m.x_off;
+    const float* xin = l ? act[l - 1] : x + m.x_off;
     float* gW = gp + off[l];
     outer(B, o, in, g, xin, l ? in : m.ldx, gW, gW + (int64_t)o * in);
+    if (l == 0 && g_x == nullptr) break;
     float* gx = l ? gbuf[l & 1] : g_x;
-    layer(B, o, in, g, m.w[l], m.wt[l], kZeros, gx, false);  // gx (B, in) = g (B, o) @ W (o, in)
-    if (l) for (int q = 0; q < B * in; ++q) gx[q] = xin[q] > 0.f ? gx[q] : 0.f;  // through the relu
+    layer(B, o, in, g, m.w[l], m.wt[l], kZeros, gx, false);
+    if (l) for (int q = 0; q < B * in; ++q) gx[q] = xin[q] > 0.f ? gx[q] : 0.f;
     g = gx;
   }
+}
+
+// backward of one MLP for a block: g_out (B, dims[n]) w.r.t. the pre-sigmoid output; accumulates
+// the parameter gradients into gp (per layer gW (out, in) then gb (out)); writes g_x (B, dims[0]);
+// acts + l * kB * kMaxWidth is layer l's output (B, dims[l+1]) (mlp_forward_keep)
+inline void mlp_backward(const Mlp& m, int B, const float* x, const float* acts, const float* g_out, float* gp, float* g_x) {
+  const float* act[16];
+  for (int l = 0; l + 1 < m.n_layers; ++l) act[l] = acts + l * kB * kMaxWidth;
+  mlp_backward_stored(m, B, x, act, g_out, gp, g_x);
 }
 
 // trilinear weights of all levels for one sample: w (n_levels * 8)
@@ -593,30 +605,6 @@ inline void mlp_forward_layers(const Mlp& m, int S, const float* x, float (*buf)
     float* y = last ? out : buf[l];
     layer(S, (int)m.dims[l], (int)m.dims[l + 1], cur, m.wt[l], m.w[l], m.b[l], y, !last, l ? (int)m.dims[l] : m.ldx);
     cur = y;
-  }
-}
-
-// backward of one MLP for B kept samples with stored activations (layer l's output rows at act[l],
-// contiguous (B, dims[l+1])); g_out (B, dims[n]) w.r.t. the pre-sigmoid output; accumulates the
-// parameter gradients into gp, writes g_x (B, dims[0])
-inline void mlp_backward_stored(const Mlp& m, int B, const float* x, const float* const* act, const float* g_out,
-                                float* gp, float* g_x) {
-  alignas(64) float gbuf[2][kB * kMaxWidth];
-  const int n = m.n_layers;
-  int64_t off[17];
-  off[0] = 0;
-  for (int l = 0; l < n; ++l) off[l + 1] = off[l] + m.dims[l + 1] * m.dims[l] + m.dims[l + 1];
-  const float* g = g_out;
-  for (int l = n - 1; l >= 0; --l) {
-    const int in = (int)m.dims[l], o = (int)m.dims[l + 1];
-    const float* xin = l ? act[l - 1] : x + m.x_off;
-    float* gW = gp + off[l];
-    outer(B, o, in, g, xin, l ? in : m.ldx, gW, gW + (int64_t)o * in);
-    if (l == 0 && g_x == nullptr) break;
-    float* gx = l ? gbuf[l & 1] : g_x;
-    layer(B, o, in, g, m.w[l], m.wt[l], kZeros, gx, false);
-    if (l) for (int q = 0; q < B * in; ++q) gx[q] = xin[q] > 0.f ? gx[q] : 0.f;
-    g = gx;
   }
 }
 
