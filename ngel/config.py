@@ -339,13 +339,23 @@ class ScheduleConfig:
     after it) | budgeted (time-budgeted: a keyframe is inserted and gets a first block at once, the rest
     of its schedule, fine-tuning and backfill run in idle time, newest first, pre-empted by the next
     keyframe; needs the real-time clock) | auto (budgeted in real-time replay, fixed in lock-step).
-    ``integrate_iters``: own iterations after which an inserted keyframe counts as integrated.
+    ``integrate_iters``: own iterations after which an inserted keyframe counts as integrated; they are
+    *integration iterations*, whose rays come from that keyframe alone (``integrate_from: keyframe``) or
+    from its training window like every other iteration (``window``, the old behaviour).
+    ``rays_per_iter``: rays of every iteration of this schedule (0 = ``train.rays_per_iter``): a unit is
+    one iteration, so this bounds how long a new keyframe waits and what integration costs.
+    ``threads``: torch threads of the mapping thread (0 = torch's default, the core count): 1 leaves a
+    core to tracking; 2 threads beside ORB-SLAM3's oversubscribe 2 cores (OpenMP teams wait on a
+    descheduled member: keyframe insertion 0.5-5 s instead of 0.15 s under load).
     ``backfill``: owed (idle time serves the owed schedules) | continuous (and then extra iterations on
     the least-trained keyframe) | off (first blocks and fine-tuning only). ``finish``: stop (the map is
     what the budget gave when the sequence ended) | drain (run the owed work at the end)."""
 
     kind: Literal["auto", "fixed", "budgeted"] = "auto"
     integrate_iters: PosInt = 3
+    integrate_from: Literal["keyframe", "window"] = "keyframe"
+    rays_per_iter: NonNegInt = 1000  # the paper's M; 3 x 1000 keyframe rays = its share of 3 x 5000 over 5 keyframes
+    threads: NonNegInt = 1
     first_block_max: PosInt = 10  # iterations at most in a keyframe's first block
     busy_fraction: Fraction = 0.8  # share of the keyframe interval a first block may fill
     backfill: Literal["owed", "continuous", "off"] = "owed"

@@ -37,7 +37,7 @@ def _cfg(**schedule) -> MapperConfig:
     cfg = MapperConfig(kind="ngel")
     cfg.octree.voxel_size, cfg.octree.bound = 0.1, 12.8
     cfg.train.iters_per_keyframe, cfg.train.rays_per_iter, cfg.train.window = 4, 64, 2
-    for k, v in {"integrate_iters": 2, **schedule}.items():
+    for k, v in {"integrate_iters": 2, "rays_per_iter": 32, **schedule}.items():
         setattr(cfg.schedule, k, v)
     return cfg
 
@@ -66,15 +66,19 @@ def test_add_keyframe_inserts_without_training_and_units_train_one_iteration_on_
     orig = m.manager.submaps[0].train
 
     def spy(iters, window_ids=None, n_rays=None):
-        seen.append((iters, tuple(window_ids)))
+        seen.append((iters, tuple(window_ids), n_rays))
         return orig(iters, window_ids=window_ids, n_rays=n_rays)
 
     m.manager.submaps[0].train = spy
     rep = m.work()
     assert rep.kind == WorkKind.FIRST and rep.kf_id == 1 and rep.iters == 1 and np.isfinite(rep.loss)
-    assert seen == [(1, (0, 1))]  # the unit's keyframe last, plus window - 1 others
+    m.work()
+    assert seen == [(1, (1,), 32)] * 2  # integration iterations: schedule.rays_per_iter rays of the keyframe alone
+    seen.clear()
     while m.work() is not None:
         pass
+    assert seen[:2] == [(1, (0,), 32)] * 2  # then kf 0's integration (tier 0 before the rest of kf 1's schedule)
+    assert set(seen[2:]) == {(1, (1, 0), 32), (1, (0, 1), 32)}  # the rest: the unit's keyframe last + window - 1 others
     recs = {r.kf_id: r for r in m.stats().schedule}
     assert recs[0].iters == recs[1].iters == 4 and len(m.own_losses[1]) == 4
     st = m.stats()
@@ -141,3 +145,27 @@ def test_schedule_choice():
     cfg.kind = "octree"
     assert isinstance(MAPPERS.build(cfg, MapperContext(clock=FakeClock())), BudgetedMapper)
     assert not isinstance(MAPPERS.build(cfg, MapperContext()), BudgetedMapper)
+
+
+def test_the_mapping_thread_runs_torch_with_schedule_threads_and_the_caller_keeps_its_own():
+    import threading
+
+    m, clock = _mapper(threads=1)
+    seen = {}
+
+    def mapping_thread():
+        m.add_keyframe(_kf(0))
+        m.work()
+        seen["mapping"] = torch.get_num_threads()
+
+    torch.set_num_threads(2)
+    t = threading.Thread(target=mapping_thread)
+    t.start()
+    t.join()
+    assert seen["mapping"] == 1 and torch.get_num_threads() == 2  # torch's thread count is per thread
+    m.cfg.schedule.finish = "drain"
+    m.finish()  # drains on the caller's thread, which gets its threads back
+    assert torch.get_num_threads() == 2
+    m2, _ = _mapper(threads=0)
+    m2.add_keyframe(_kf(0))
+    assert torch.get_num_threads() == 2  # 0: as is

@@ -88,6 +88,22 @@ def test_every_keyframe_is_integrated_before_the_next_when_its_first_block_fits(
     assert all(r.iters_before_next >= r.first_block for r in recs[:-1])
 
 
+def test_integration_units_are_each_keyframes_first_own_iterations_and_only_those():
+    # overload (0.2 s units, 3 integration iterations, 0.5 s apart in pairs): some keyframes are
+    # integrated late, as backfill units; still exactly their first integrate_iters units are integration
+    arrivals = sorted([(0.5 * i, 2 * i) for i in range(12)] + [(0.5 * i + 0.01, 2 * i + 1) for i in range(12)])
+    s, clock = _sched(owed=6, integrate_iters=3, age_every=2)
+    _, units, _ = simulate(s, clock, arrivals, cost=0.2)
+    per_kf: dict[int, list] = {}
+    for u in units:
+        per_kf.setdefault(u.kf_id, []).append(u)
+    assert len(per_kf) == 24 and all(len(us) == 6 for us in per_kf.values())  # (run drained)
+    for us in per_kf.values():
+        assert [u.integrate for u in us] == [True] * 3 + [False] * 3
+    assert any(u.integrate and u.kind is WorkKind.BACKFILL for u in units)  # late integration stays integration
+    assert any(u.integrate and u.kind is WorkKind.FIRST for u in units)
+
+
 def test_integration_misses_are_recorded_when_the_budget_cannot_fit():
     s, clock = _sched(integrate_iters=3)
     simulate(s, clock, [(0.5 * i, i) for i in range(10)], cost=0.3, stop_at=5.0)

@@ -3,16 +3,21 @@
 :class:`BudgetedMapper` wraps a :class:`~ngel.mapping.manager.SubmapManager`: ``add_keyframe`` only
 inserts the keyframe (local map selection, octree growth) and hands it to the
 :class:`~ngel.mapping.scheduler.Scheduler`; the mapping thread (``ngel.slam``) calls :meth:`work`
-between messages, one iteration per call, so a new keyframe waits at most one iteration. An own
-iteration of keyframe ``k`` trains its sub-map on ``k`` plus ``train.window - 1`` other keyframes of
-that sub-map drawn at random; fine-tuning runs the manager's pending fine-tuning one iteration at a
-time. ``finish``: ``schedule.finish == "stop"`` leaves the owed work (and pending fine-tuning) undone,
+between messages, one iteration per call, so a new keyframe waits at most one iteration. Every
+iteration here has ``schedule.rays_per_iter`` rays (0 = ``train.rays_per_iter``). An integration
+iteration of keyframe ``k`` (its first ``schedule.integrate_iters``) draws them from ``k`` alone
+(``schedule.integrate_from: keyframe``); every other own iteration of ``k`` trains its sub-map on ``k``
+plus ``train.window - 1`` other keyframes of that sub-map drawn at random; fine-tuning runs the
+manager's pending fine-tuning (all keyframes of a moved sub-map) one iteration at a time. The thread
+that calls the mapper (the mapping thread) runs torch with ``schedule.threads`` threads (torch's
+thread count is per thread: the caller's own, e.g. evaluation renders, is left as it is). ``finish``: ``schedule.finish == "stop"`` leaves the owed work (and pending fine-tuning) undone,
 ``drain`` runs it. Times are on the injected clock (the replay's simulated seconds in the harness).
 """
 from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,11 +61,23 @@ class BudgetedMapper:
         self.manager, self.cfg, self.clock = manager, cfg, clock
         self.sched = Scheduler(cfg.schedule, cfg.train.iters_per_keyframe, clock)
         self._rng = np.random.default_rng(seed)
+        self.rays = cfg.schedule.rays_per_iter or cfg.train.rays_per_iter  # per iteration of every unit
         self.own_losses: dict[int, list[float]] = {}  # per keyframe: losses of its own iterations, in order
+        self._pinned: set[int] = set()  # threads whose torch thread count was set
         _warm_up()
+
+    def _pin_threads(self) -> None:
+        """Set the calling thread's torch threads to ``schedule.threads`` (once per thread; 0 = as is)."""
+        n, me = self.cfg.schedule.threads, threading.get_ident()
+        if n and me not in self._pinned:
+            import torch
+
+            torch.set_num_threads(n)
+            self._pinned.add(me)
 
     # ------------------------------------------------------------------ messages
     def add_keyframe(self, kf: Keyframe) -> KeyframeReport:
+        self._pin_threads()
         t0 = self.clock.now()
         rep = self.manager.insert_keyframe(kf)
         if rep.submap is not None:
@@ -69,6 +86,7 @@ class BudgetedMapper:
         return dataclasses.replace(rep, scheduled=rep.submap is not None)
 
     def update_poses(self, update: PoseUpdate) -> PoseUpdateReport:
+        self._pin_threads()
         rep = self.manager.update_poses(update)
         for kid in update.removed:
             self.sched.keyframe_removed(kid)
@@ -85,19 +103,27 @@ class BudgetedMapper:
         pick = sorted(self._rng.choice(len(others), size=k, replace=False)) if k else []
         return [others[i] for i in pick] + [kf_id]
 
+    def _train_all(self, sid: int, iters: int) -> None:
+        """Fine-tuning: ``iters`` iterations of sub-map ``sid`` on all its keyframes."""
+        sm = self.manager.submaps[sid]
+        self.manager.iter_ms += sm.train(iters, window_ids=sm.keyframe_ids, n_rays=self.rays).iter_ms
+
     def work(self, extra: bool = True) -> WorkReport | None:
         """Run the scheduler's next unit (one iteration); None when there is nothing to do.
         ``extra=False``: no continuous-backfill iterations (only owed work)."""
         unit = self.sched.next_unit(extra=extra)
         if unit is None:
             return None
+        self._pin_threads()
         t0 = self.clock.now()
         loss = math.nan
         if unit.kind is WorkKind.FINETUNE:
-            n = self.manager._finetune(unit.iters)
+            n = self.manager.loop_closing.finetune(unit.iters, self._train_all, self.manager.n_keyframes)
         else:
             assert unit.submap is not None and unit.kf_id is not None
-            st = self.manager.submaps[unit.submap].train(unit.iters, window_ids=self._window(unit.submap, unit.kf_id))
+            alone = unit.integrate and self.cfg.schedule.integrate_from == "keyframe"
+            window = [unit.kf_id] if alone else self._window(unit.submap, unit.kf_id)
+            st = self.manager.submaps[unit.submap].train(unit.iters, window_ids=window, n_rays=self.rays)
             self.manager.iter_ms += st.iter_ms
             n = len(st.losses)
             self.own_losses.setdefault(unit.kf_id, []).extend(st.losses)
@@ -108,10 +134,18 @@ class BudgetedMapper:
         return WorkReport(unit.kind.value, unit.kf_id, n, loss)
 
     def finish(self) -> None:
+        """Drain (``schedule.finish: drain``) or leave the owed work; the caller's torch threads are
+        kept (the drain may pin them; they are restored)."""
+        import torch
+
+        n, me = torch.get_num_threads(), threading.get_ident()
         drain = self.cfg.schedule.finish == "drain"
         while drain and self.work(extra=False) is not None:
             pass
         self.manager.finish(finetune=drain)
+        if me in self._pinned:
+            torch.set_num_threads(n)
+            self._pinned.discard(me)
 
     # ------------------------------------------------------------------ queries (the manager's)
     def render(self, c2w: np.ndarray, K: Intrinsics) -> RenderOutput:

@@ -9,7 +9,9 @@ Work, highest tier first (a lower tier runs only while every higher one is empty
 
 0. ``integrate``: keyframes not yet *integrated*, newest first. A keyframe is integrated once it was
    inserted into its sub-map (octree growth) and has received ``schedule.integrate_iters`` iterations
-   of its own (iterations whose training window is that keyframe plus earlier ones of its sub-map).
+   of its own. Those first own iterations are *integration* units (``WorkUnit.integrate``): the
+   executor draws their rays from that keyframe alone (``schedule.integrate_from: keyframe``); every
+   later own iteration trains a window of that keyframe plus earlier ones of its sub-map.
 1. ``first block``: the rest of the newest keyframe's first block. Its size adapts, at arrival, to
    the measured costs: ``floor((busy_fraction * interval - insert) / iteration)`` clamped to
    ``[integrate_iters, min(first_block_max, iters_per_keyframe)]``, where ``interval`` is the median
@@ -55,12 +57,14 @@ class WorkKind(enum.StrEnum):
 
 @dataclass(frozen=True)
 class WorkUnit:
-    """One iteration to run: for keyframe ``kf_id`` of sub-map ``submap`` (both None for fine-tuning)."""
+    """One iteration to run: for keyframe ``kf_id`` of sub-map ``submap`` (both None for fine-tuning);
+    ``integrate``: one of the keyframe's first ``integrate_iters`` own iterations (module docstring)."""
 
     kind: WorkKind
     kf_id: int | None
     submap: int | None
     iters: int = 1
+    integrate: bool = False
 
 
 @dataclass(frozen=True)
@@ -228,7 +232,7 @@ class Scheduler:
             kind = WorkKind.BACKFILL
         else:
             kind = WorkKind.FIRST if job.done < max(job.first_block, self.cfg.integrate_iters) else WorkKind.REST
-        return WorkUnit(kind, job.kf_id, job.submap)
+        return WorkUnit(kind, job.kf_id, job.submap, integrate=job.done < self.cfg.integrate_iters)
 
     def unit_done(self, unit: WorkUnit, cost_s: float, iters: int | None = None) -> None:
         """``unit`` ran ``iters`` iterations (default ``unit.iters``; fine-tuning may run fewer) in
