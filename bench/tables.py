@@ -343,7 +343,8 @@ def build_runtime(runs: list[RunInfo], synthetic: bool) -> Table:
                  ["Measured latencies are in simulated seconds of the 10 Hz replay clock; quoted numbers are GPU "
                   "(RTX 3090) per mapping iteration with M=1000 rays and are not comparable to CPU runs.",
                   "A keyframe is integrated once inserted into its sub-map and trained on by "
-                  "mapper.schedule.integrate_iters iterations of its own (README); iters/KF and backfill iters: "
+                  "mapper.schedule.integrate_iters iterations of its own (time-budgeted: mapper.schedule.rays_per_iter "
+                  "rays of that keyframe alone each; README); iters/KF and backfill iters: "
                   "time-budgeted (real-time) runs only."])
 
 

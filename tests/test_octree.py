@@ -78,3 +78,23 @@ def test_incremental_growth_preserves_existing_features():
     # old voxels still present, caches rebuilt for the new indexing
     assert (oc.lookup(old_voxel_codes) >= 0).all()
     assert feats.voxel_rows.shape == (oc.n_voxels, 16) and feats.cache_version == oc.version
+
+
+def test_growth_updates_the_caches_of_new_voxels_only_and_equals_a_full_rebuild():
+    g = torch.Generator().manual_seed(3)
+    oc = Octree(bound=2.56, voxel_size=0.04)
+    inc = CornerFeatures(n_levels=3, feature_dim=4, init_std=0.1, seed=5)
+    full = CornerFeatures(n_levels=3, feature_dim=4, init_std=0.1, seed=5)
+    for step in range(5):  # overlapping clouds: new voxels interleave with old ones in Morton order
+        oc.insert(torch.rand(400, 3, generator=g) * 0.6 + 0.15 * step - 0.3)
+        n_vox_before = inc.voxel_rows.shape[0]
+        inc.grow(oc)
+        full._cached_fine = full._cached_fine[:0]  # forces the from-scratch path
+        full.grow(oc)
+        assert step == 0 or inc.voxel_rows.shape[0] > n_vox_before
+        assert torch.equal(inc.weight, full.weight)
+        for j in range(3):
+            assert torch.equal(inc.corner_codes[j], full.corner_codes[j])
+            assert torch.equal(inc.corner_rows[j], full.corner_rows[j])
+        assert torch.equal(inc.voxel_rows, full.voxel_rows) and torch.equal(inc.voxel_sub, full.voxel_sub)
+    assert inc.grow(oc) == 0  # unchanged octree: nothing to do

@@ -7,7 +7,9 @@ growth only appends rows (zero Adam moments for the new rows, see :func:`grow_pa
 
 Per finest voxel a cache stores the table rows of its 8 corners at every feature level
 (``(N_vox, 8 * n_levels)``; corner ``k`` has offset ``(k >> 2 & 1, k >> 1 & 1, k & 1)``, i.e.
-x-major) and its sub-offset inside each coarser voxel; it is rebuilt only when the octree grows.
+x-major) and its sub-offset inside each coarser voxel; it is updated only when the octree grows,
+and then only for the new voxels (the octree only grows: the finest codes cached last are a subset
+of the new ones, whose rows keep their values and move to their new ranks).
 Interpolation gathers a voxel's corner features once and shares them across all samples in that
 voxel with one batched matmul: ``z = W^T @ F_corners`` with corner-major ``W (H, 8 * n_levels, K)``.
 """
@@ -16,7 +18,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ngel.octree.morton import morton_encode
+from ngel.octree.morton import morton_decode, morton_encode
 from ngel.octree.octree import Octree, lookup_sorted
 
 # corner k -> offset (x, y, z), x-major: k = 4x + 2y + z (matches trilinear_weights' flatten order)
@@ -142,6 +144,7 @@ class CornerFeatures(nn.Module):
         self.voxel_rows = torch.zeros(0, 8 * self.n_levels, dtype=torch.long, device=self.device)
         self.voxel_sub = torch.zeros(0, self.n_levels, 3, device=self.device)
         self.cache_version = -1
+        self._cached_fine = empty.clone()  # the octree's finest codes the caches were built for
 
     @property
     def n_corners(self) -> int:
@@ -159,8 +162,16 @@ class CornerFeatures(nn.Module):
             return 0
         n_total = self.n_corners
         new_rows = []
+        fine = octree.codes[octree.depth]
+        prev = self._cached_fine
+        is_new = lookup_sorted(prev, fine) < 0 if prev.numel() else None
+        new_xyz = morton_decode(fine[is_new]) if is_new is not None else None  # finest coords of new voxels
         for j in range(self.n_levels):
-            codes = torch.unique(self._level_corner_codes(octree, j))
+            if new_xyz is None:
+                codes = torch.unique(self._level_corner_codes(octree, j))
+            else:  # only level-j voxels holding a new finest voxel can bring new corners
+                cj = torch.unique(morton_encode(new_xyz >> j))
+                codes = torch.unique(morton_encode(morton_decode(cj)[:, None, :] + CORNER_OFFSETS.to(cj.device)))
             old = self.corner_codes[j]
             fresh = codes[lookup_sorted(old, codes) < 0] if old.numel() else codes
             if fresh.numel():
@@ -178,11 +189,22 @@ class CornerFeatures(nn.Module):
             new_p = nn.Parameter(torch.cat([old_p.detach(), init.to(self.device)], dim=0))
             grow_param_in_optimizer(opt, old_p, new_p)
             self.weight = new_p
-        self._rebuild_cache(octree)
+        if is_new is None:
+            self.voxel_rows, self.voxel_sub = self._voxel_cache(octree.coords(octree.depth))
+        else:  # old voxels keep their cache rows at their new ranks; only the new ones are computed
+            rows_new, sub_new = self._voxel_cache(new_xyz)
+            rows = self.voxel_rows.new_empty((fine.numel(), self.voxel_rows.shape[1]))
+            sub = self.voxel_sub.new_empty((fine.numel(),) + tuple(self.voxel_sub.shape[1:]))
+            rows[~is_new], sub[~is_new] = self.voxel_rows, self.voxel_sub
+            rows[is_new], sub[is_new] = rows_new, sub_new
+            self.voxel_rows, self.voxel_sub = rows, sub
+        self._cached_fine = fine
+        self.cache_version = octree.version
         return n_add
 
-    def _rebuild_cache(self, octree: Octree) -> None:
-        fine = octree.coords(octree.depth)  # (N, 3)
+    def _voxel_cache(self, fine: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Cache rows of finest voxels with coords ``fine`` (N, 3): corner table rows (N, 8 * n_levels)
+        int64 and sub-offsets (N, n_levels, 3) float32."""
         rows, subs = [], []
         for j in range(self.n_levels):
             cj = fine >> j
@@ -191,9 +213,7 @@ class CornerFeatures(nn.Module):
             assert bool((r >= 0).all()), "corner table out of date"
             rows.append(self.corner_rows[j][r].long())
             subs.append((fine - (cj << j)).to(torch.float32))
-        self.voxel_rows = torch.cat(rows, dim=1).contiguous()
-        self.voxel_sub = torch.stack(subs, dim=1).contiguous()
-        self.cache_version = octree.version
+        return torch.cat(rows, dim=1).contiguous(), torch.stack(subs, dim=1).contiguous()
 
     def corner_features(self, octree: Octree, j: int, corner_coords: torch.Tensor) -> torch.Tensor:
         """Features (..., F) of corners with integer coords (..., 3) at feature level j (0 where absent)."""
@@ -215,4 +235,5 @@ class CornerFeatures(nn.Module):
         return int(n)
 
     def cache_bytes(self) -> int:
-        return int(self.voxel_rows.numel() * self.voxel_rows.element_size() + self.voxel_sub.numel() * self.voxel_sub.element_size())
+        return int(self.voxel_rows.numel() * self.voxel_rows.element_size() + self.voxel_sub.numel() * self.voxel_sub.element_size()
+                   + self._cached_fine.numel() * self._cached_fine.element_size())
