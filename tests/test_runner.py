@@ -143,7 +143,8 @@ def test_sigkill_then_resume_matches_uninterrupted_run(synth_seq, tmp_path):
 def test_realtime_run_with_the_time_budgeted_mapper_records_its_schedule(synth_seq, tmp_path):
     over = {"mapper.kind": "ngel", "replay.mode": "realtime", "replay.speed": 4.0, "tracker.keyframe_every": 2,
             "mapper.train.iters_per_keyframe": 3, "mapper.train.rays_per_iter": 128, "mapper.octree.voxel_size": 0.08,
-            "mapper.schedule.integrate_iters": 2, "eval.n_random": 1, "eval.every": 0, "threads": 1}
+            "mapper.schedule.integrate_iters": 2, "mapper.schedule.rays_per_iter": 0,  # 0: train.rays_per_iter
+            "eval.n_random": 1, "eval.every": 0, "threads": 1}
     m = run(_cfg(synth_seq, **over), tmp_path / "r", quiet=True).metrics
     d = tmp_path / "r"
     rows = runfolder.read_csv(d / runfolder.SCHEDULE, runfolder.SCHEDULE_COLS)
