@@ -144,6 +144,7 @@ def test_realtime_run_with_the_time_budgeted_mapper_records_its_schedule(synth_s
     over = {"mapper.kind": "ngel", "replay.mode": "realtime", "replay.speed": 4.0, "tracker.keyframe_every": 2,
             "mapper.train.iters_per_keyframe": 3, "mapper.train.rays_per_iter": 128, "mapper.octree.voxel_size": 0.08,
             "mapper.schedule.integrate_iters": 2, "mapper.schedule.rays_per_iter": 0,  # 0: train.rays_per_iter
+            "mapper.schedule.finish": "drain",  # the owed work runs at the end: the counts below do not depend on load
             "eval.n_random": 1, "eval.every": 0, "threads": 1}
     m = run(_cfg(synth_seq, **over), tmp_path / "r", quiet=True).metrics
     d = tmp_path / "r"
@@ -154,6 +155,6 @@ def test_realtime_run_with_the_time_budgeted_mapper_records_its_schedule(synth_s
     assert m["sched_first_iters"] >= 2 and m["mapping_iters"] == (m["sched_first_iters"] + m["sched_rest_iters"]
                                                                   + m["sched_backfill_iters"] + m["sched_finetune_iters"])
     assert 0.0 <= m["kf_integrated_before_next"] <= 1.0 and "sched_iters_before_next_mean" in m
-    assert (rows["iters"] <= 3).all() and m["sched_iters_per_kf"] == rows["iters"].mean()
+    assert (rows["iters"] == 3).all() and m["sched_iters_per_kf"] == 3.0  # drained
     cfg = (d / runfolder.CONFIG).read_text()
     assert "schedule:" in cfg and "kind: auto" in cfg
