@@ -105,8 +105,12 @@ def test_loop_finetuning_runs_as_idle_units_and_finish_stop_leaves_it_pending():
     m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, 30, moved))
     pending = m.manager.loop_closing.schedule.pending[0]
     assert pending > 0 and m.has_work()
+    seen, orig = [], m.manager.submaps[0].train
+    m.manager.submaps[0].train = lambda iters, window_ids=None, n_rays=None: (
+        seen.append((iters, tuple(window_ids), n_rays)) or orig(iters, window_ids=window_ids, n_rays=n_rays))
     rep = m.work()
     assert rep.kind == WorkKind.FINETUNE and rep.kf_id is None and rep.iters == 1
+    assert seen == [(1, (0, 1, 2), 32)]  # all keyframes of the moved sub-map, schedule.rays_per_iter rays
     assert m.manager.loop_closing.schedule.pending[0] == pending - 1
     m.finish()
     assert m.manager.loop_closing.schedule.pending == {0: pending - 1}  # stop: left undone
