@@ -346,7 +346,9 @@ class ScheduleConfig:
     one iteration, so this bounds how long a new keyframe waits and what integration costs.
     ``threads``: torch threads of the mapping thread (0 = torch's default, the core count): 1 leaves a
     core to tracking; 2 threads beside ORB-SLAM3's oversubscribe 2 cores (OpenMP teams wait on a
-    descheduled member: keyframe insertion 0.5-5 s instead of 0.15 s under load).
+    descheduled member: keyframe insertion 0.5-5 s instead of 0.15 s under load). ``nice``: the mapping
+    thread's niceness above the process's (Linux threads have their own), so tracking gets the CPU first
+    (not applied to the thread that built the mapper, whose priority could not be raised back).
     ``backfill``: owed (idle time serves the owed schedules) | continuous (and then extra iterations on
     the least-trained keyframe) | off (first blocks and fine-tuning only). ``finish``: stop (the map is
     what the budget gave when the sequence ended) | drain (run the owed work at the end)."""
@@ -356,6 +358,7 @@ class ScheduleConfig:
     integrate_from: Literal["keyframe", "window"] = "keyframe"
     rays_per_iter: NonNegInt = 1000  # the paper's M; 3 x 1000 keyframe rays = its share of 3 x 5000 over 5 keyframes
     threads: NonNegInt = 1
+    nice: Annotated[int, Range(0, 19)] = 0  # the mapping thread's niceness above the process's (tracking first)
     first_block_max: PosInt = 10  # iterations at most in a keyframe's first block
     busy_fraction: Fraction = 0.8  # share of the keyframe interval a first block may fill
     backfill: Literal["owed", "continuous", "off"] = "owed"

@@ -173,3 +173,23 @@ def test_the_mapping_thread_runs_torch_with_schedule_threads_and_the_caller_keep
     m2, _ = _mapper(threads=0)
     m2.add_keyframe(_kf(0))
     assert torch.get_num_threads() == 2  # 0: as is
+
+
+def test_the_mapping_thread_gets_schedule_nice_above_the_process_and_the_builder_keeps_its_priority():
+    import os
+    import threading
+
+    m, _ = _mapper(nice=5)
+    base = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    seen = {}
+
+    def mapping_thread():
+        m.add_keyframe(_kf(0))
+        seen["nice"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+
+    t = threading.Thread(target=mapping_thread)
+    t.start()
+    t.join()
+    assert seen["nice"] == min(19, base + 5)
+    m.add_keyframe(_kf(1, 0.01))  # the thread that built the mapper (the caller's) is never reniced
+    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == base

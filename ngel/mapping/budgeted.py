@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import threading
 from dataclasses import dataclass
 
@@ -64,16 +65,23 @@ class BudgetedMapper:
         self.rays = cfg.schedule.rays_per_iter or cfg.train.rays_per_iter  # per iteration of every unit
         self.own_losses: dict[int, list[float]] = {}  # per keyframe: losses of its own iterations, in order
         self._pinned: set[int] = set()  # threads whose torch thread count was set
+        self._owner = threading.get_ident()  # the building thread: never reniced
         _warm_up()
 
     def _pin_threads(self) -> None:
-        """Set the calling thread's torch threads to ``schedule.threads`` (once per thread; 0 = as is)."""
+        """Set the calling thread's torch threads to ``schedule.threads`` (0 = as is) and, unless it
+        built the mapper, raise its niceness by ``schedule.nice``; once per thread."""
         n, me = self.cfg.schedule.threads, threading.get_ident()
-        if n and me not in self._pinned:
+        if me in self._pinned:
+            return
+        if n:
             import torch
 
             torch.set_num_threads(n)
-            self._pinned.add(me)
+        if self.cfg.schedule.nice and me != self._owner and hasattr(os, "setpriority"):
+            tid = threading.get_native_id()
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + self.cfg.schedule.nice))
+        self._pinned.add(me)
 
     # ------------------------------------------------------------------ messages
     def add_keyframe(self, kf: Keyframe) -> KeyframeReport:
