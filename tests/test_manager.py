@@ -199,3 +199,19 @@ def test_recorded_orbslam3_loop_replayed_through_manager():
     assert rec.ft_submaps == expect_ft > 0  # the recorded loop bends the trajectory inside sub-maps
     m.finish()
     assert m.stats().ft_pending_iters == 0 and stages == [LoopStage.BEFORE, LoopStage.ADJUSTED, LoopStage.FINETUNED]
+
+
+def test_submap_cube_holds_what_its_anchor_sees_beyond_half_the_bound():
+    """A wall 9 m ahead with ``bound`` 12.8 m (cube +-6.4 m around the camera before): the
+    sub-map's cube is centred on the anchor's view, so the wall is mapped and rendered (the
+    apartment's corridor seen through a door rendered black: its points fell outside every cube)."""
+    m = SubmapManager(_cfg())
+    fr = _frame(0, _pose(0.0))
+    fr = Frame(0, 0.0, fr.rgb, np.full((24, 32), 9.0, np.float32), K, fr.gt_pose)
+    m.insert_keyframe(Keyframe(0, fr, _pose(0.0)))
+    sm = m.submaps[0]
+    assert sm.octree.n_voxels > 0
+    c = sm.octree.center.numpy()
+    assert c[2] > 0 and abs(c[2]) <= 0.25 * sm.octree.side + 1e-6  # the cube still reaches 3.2 m behind the camera
+    out = m.render(_pose(0.0), K)
+    assert (out.submap_index == 0).mean() > 0.9

@@ -98,3 +98,22 @@ def test_growth_updates_the_caches_of_new_voxels_only_and_equals_a_full_rebuild(
             assert torch.equal(inc.corner_rows[j], full.corner_rows[j])
         assert torch.equal(inc.voxel_rows, full.voxel_rows) and torch.equal(inc.voxel_sub, full.voxel_sub)
     assert inc.grow(oc) == 0  # unchanged octree: nothing to do
+
+
+def test_recentred_cube_keeps_far_points_and_view_center_clamps():
+    from ngel.octree.octree import view_center
+    import numpy as np
+
+    oc = Octree(bound=1.28, voxel_size=0.04)  # cube +-0.64 m
+    far = torch.tensor([[0.0, 0.0, 0.9]])
+    assert oc.insert(far) == 0
+    pts = np.array([[0.0, 0.0, 0.8], [0.0, 0.0, 1.0], [0.1, -0.1, 0.9]])
+    c = view_center(pts, oc.side, oc.voxel_size)
+    assert np.allclose(c, [0.04, -0.04, 0.32])  # z clamped to side / 4 (the cube keeps side / 4 behind the camera)
+    oc.recenter(c)
+    assert torch.allclose(oc.center, torch.tensor(c, dtype=torch.float32))
+    assert oc.insert(far) == 1 and (oc.lookup_points(far) >= 0).all()
+    assert (oc.voxel_min() >= oc.origin).all()
+    with pytest.raises(ValueError):
+        oc.recenter([0.0, 0.0, 0.0])  # not once it holds voxels
+    assert np.allclose(view_center(np.zeros((0, 3)), 1.28, 0.04), 0.0)

@@ -23,11 +23,13 @@ import numpy as np
 from ngel.config import ConfigError, MapperConfig
 from ngel.mapping import local_map_selection as lms
 from ngel.mapping.base import MapperContext, MapperInput
+from ngel.mapping.keyframes import frame_points
 from ngel.mapping.loop_closing import LoopClosing
 from ngel.mapping.reports import KeyframeReport, MapperStats, PoseUpdateReport
 from ngel.mapping.submap import SubMap
 from ngel.mapping.views import BoxCache, render_fused, submap_window
 from ngel.mesh import merge_submap_meshes
+from ngel.octree.octree import view_center
 from ngel.types import Intrinsics, Keyframe, Mesh, PoseUpdate, PoseUpdateKind, RenderOutput
 
 
@@ -102,6 +104,8 @@ class SubmapManager:
     def _new_submap(self, kf: Keyframe) -> int:
         sm = SubMap(kf.pose, self.cfg.octree, self.cfg.decoder, self.cfg.train, device=self.device,
                     seed=self.seed + len(self.submaps), precision=self.cfg.precision)
+        pts = frame_points(kf.frame, np.eye(4), self.cfg.octree.max_points_per_frame)
+        sm.octree.recenter(view_center(pts, sm.octree.side, sm.octree.voxel_size))
         self.submaps.append(sm)
         self.anchors.append(kf.kf_id)
         self.generations.append(kf.map_generation)

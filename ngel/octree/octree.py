@@ -1,8 +1,9 @@
 """Sparse octree as per-level sorted Morton tables (NGLOD/SPC-style), grown incrementally.
 
 Frame: all points are in the octree's (sub-map) frame, metres. The octree covers the cube
-``[origin, origin + side)^3`` with ``origin = -side / 2`` and ``side = voxel_size * 2**depth``
-(``depth = ceil(log2(bound / voxel_size))``). Level ``l`` (0 = root ... ``depth`` = finest) has
+``[origin, origin + side)^3`` with ``origin = center - side / 2`` and ``side = voxel_size * 2**depth``
+(``depth = ceil(log2(bound / voxel_size))``); ``center`` is the frame's origin unless given (a sub-map
+centres its cube on what its anchor sees: :func:`view_center`). Points outside the cube are dropped. Level ``l`` (0 = root ... ``depth`` = finest) has
 voxels of edge ``voxel_size * 2**(depth - l)`` and integer coordinates in ``[0, 2**l)^3``.
 
 Each level stores the sorted int64 Morton codes of its occupied voxels; level ``l < depth`` also
@@ -15,7 +16,9 @@ growth (corner features) is keyed by Morton code.
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
+import numpy as np
 import torch
 
 from ngel.octree.morton import morton_decode, morton_encode
@@ -73,12 +76,29 @@ def start_level(octree: "Octree", max_nodes: int = 64) -> int:
     return level
 
 
+def view_center(points: np.ndarray, side: float, voxel_size: float, keep_behind: float = 0.25) -> np.ndarray:
+    """(3,) cube centre [m, camera frame] for an octree of edge ``side`` anchored at a camera whose
+    valid depth gave ``points`` (N, 3), camera frame: the middle of the points' 2nd-98th percentile
+    box, each coordinate clamped to ``+-(0.5 - keep_behind) * side`` so the cube still reaches at
+    least ``keep_behind * side`` beyond the camera in every direction, snapped to ``voxel_size``.
+    A cube centred at the camera would spend half its volume behind it and drop what the camera
+    sees farther than ``side / 2`` ahead (a room seen through a door 6 m away with ``side`` 10.24 m).
+    No points: the camera itself (zeros)."""
+    if len(points) == 0:
+        return np.zeros(3)
+    lo, hi = np.percentile(np.asarray(points, dtype=np.float64), [2.0, 98.0], axis=0)
+    lim = (0.5 - keep_behind) * side
+    c = np.clip((lo + hi) / 2, -lim, lim)
+    return np.round(c / voxel_size) * voxel_size
+
+
 # ----------------------------------------------------------------------------- container
 
 class Octree:
     """Incremental sparse octree (state container; see module docstring for conventions)."""
 
-    def __init__(self, bound: float, voxel_size: float, device: torch.device | str = "cpu") -> None:
+    def __init__(self, bound: float, voxel_size: float, device: torch.device | str = "cpu",
+                 center: Sequence[float] | None = None) -> None:
         if voxel_size <= 0 or bound <= 0:
             raise ValueError("octree bound and voxel_size must be > 0")
         self.device = torch.device(device)
@@ -87,6 +107,8 @@ class Octree:
         self.res = 1 << self.depth
         self.side = self.voxel_size * self.res
         self.origin = torch.full((3,), -self.side / 2, dtype=torch.float32, device=self.device)
+        if center is not None:
+            self.recenter(center)
         empty = torch.zeros(0, dtype=torch.long, device=self.device)
         self.codes: list[torch.Tensor] = [empty.clone() for _ in range(self.depth + 1)]
         self.children: list[torch.Tensor] = [torch.zeros(0, 8, dtype=torch.int32, device=self.device) for _ in range(self.depth)]
@@ -110,6 +132,19 @@ class Octree:
             c = morton_decode(self.codes[level])
             self._coords_cache[level] = c
         return c
+
+    @property
+    def center(self) -> torch.Tensor:
+        """(3,) centre of the cube [m, octree frame]."""
+        return self.origin + self.side / 2
+
+    def recenter(self, center: Sequence[float]) -> None:
+        """Move the (still empty) cube to be centred at ``center`` (3,) [m, octree frame]."""
+        if self.n_voxels:
+            raise ValueError("octree.recenter: the octree already holds voxels")
+        c = torch.as_tensor(np.asarray(center, dtype=np.float32).reshape(3), device=self.device)
+        self.origin = (c - self.side / 2).contiguous()
+        self._coords_cache.clear()
 
     # -- growth
     def insert(self, points: torch.Tensor) -> int:
