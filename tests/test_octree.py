@@ -109,7 +109,9 @@ def test_recentred_cube_keeps_far_points_and_view_center_clamps():
     assert oc.insert(far) == 0
     pts = np.array([[0.0, 0.0, 0.8], [0.0, 0.0, 1.0], [0.1, -0.1, 0.9]])
     c = view_center(pts, oc.side, oc.voxel_size)
-    assert np.allclose(c, [0.04, -0.04, 0.32])  # z clamped to side / 4 (the cube keeps side / 4 behind the camera)
+    assert np.allclose(c, [0.0, 0.0, 0.32])  # z clamped to side / 4 (the cube keeps side / 4 behind the camera)
+    assert np.allclose(view_center(pts * [1, 1, 0.8], oc.side, oc.voxel_size), [0.0, 0.0, 0.24])  # just far enough
+    assert np.array_equal(view_center(pts * 0.5, oc.side, oc.voxel_size), np.zeros(3))  # fits: centred at the camera
     oc.recenter(c)
     assert torch.allclose(oc.center, torch.tensor(c, dtype=torch.float32))
     assert oc.insert(far) == 1 and (oc.lookup_points(far) >= 0).all()

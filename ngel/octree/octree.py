@@ -78,18 +78,23 @@ def start_level(octree: "Octree", max_nodes: int = 64) -> int:
 
 def view_center(points: np.ndarray, side: float, voxel_size: float, keep_behind: float = 0.25) -> np.ndarray:
     """(3,) cube centre [m, camera frame] for an octree of edge ``side`` anchored at a camera whose
-    valid depth gave ``points`` (N, 3), camera frame: the middle of the points' 2nd-98th percentile
-    box, each coordinate clamped to ``+-(0.5 - keep_behind) * side`` so the cube still reaches at
-    least ``keep_behind * side`` beyond the camera in every direction, snapped to ``voxel_size``.
-    A cube centred at the camera would spend half its volume behind it and drop what the camera
-    sees farther than ``side / 2`` ahead (a room seen through a door 6 m away with ``side`` 10.24 m).
-    No points: the camera itself (zeros)."""
+    valid depth gave ``points`` (N, 3), camera frame: zeros (the cube centred at the camera) when
+    the points' 2nd-98th percentile box fits in it; otherwise moved, per axis, just far enough
+    for the box to fit two voxels inside (its middle where it is wider than ``side``), clamped to
+    ``+-(0.5 - keep_behind) * side`` so the cube still reaches ``keep_behind * side`` beyond the
+    camera in every direction, and snapped to ``voxel_size``. A cube centred at the camera
+    drops what the camera sees farther than ``side / 2`` ahead (a room seen through a door 6 m
+    away with ``side`` 10.24 m). No points: zeros."""
+    c = np.zeros(3)
     if len(points) == 0:
-        return np.zeros(3)
+        return c
     lo, hi = np.percentile(np.asarray(points, dtype=np.float64), [2.0, 98.0], axis=0)
+    half = side / 2 - 2 * voxel_size  # a margin of two voxels inside the cube
+    c = np.where(hi > half, hi - half, c)
+    c = np.where(lo < -half, lo + half, c)
+    c = np.where(hi - lo > 2 * half, (lo + hi) / 2, c)
     lim = (0.5 - keep_behind) * side
-    c = np.clip((lo + hi) / 2, -lim, lim)
-    return np.round(c / voxel_size) * voxel_size
+    return np.round(np.clip(c, -lim, lim) / voxel_size) * voxel_size
 
 
 # ----------------------------------------------------------------------------- container
