@@ -271,7 +271,8 @@ class TrackerConfig:
 
 @dataclass
 class OctreeConfig:
-    """Sparse octree over a cube of side ``bound`` metres centred at the sub-map origin."""
+    """Sparse octree over a cube of side ``bound`` metres centred at the sub-map origin (its anchor camera),
+    moved just far enough that what the anchor sees fits (``ngel.octree.octree.view_center``)."""
 
     bound: PosFloat = 10.24
     voxel_size: PosFloat = 0.04  # finest level voxel edge [m]
