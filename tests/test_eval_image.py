@@ -61,3 +61,31 @@ def test_bench_metric_cli(tmp_path, capsys):
     assert "nope.png" in err and len(err.strip().splitlines()) == 1
     # a colour image given as depth is a one-line error
     assert cli_main(["metric", "depth-l1", str(tmp_path / "a.png"), str(tmp_path / "db.png")]) == 2
+
+
+def _pair_dirs(tmp_path: Path, same: bool):
+    """gt/ and two render folders a/, b/ of frames 0-2; b/ equals a/ unless ``same`` is False (frame 1 differs)."""
+    rng = np.random.default_rng(0)
+    for name in ("gt", "a", "b"):
+        (tmp_path / name).mkdir()
+    for i in range(3):
+        g = rng.integers(0, 256, (24, 32, 3), dtype=np.uint8)
+        r = np.clip(g.astype(int) + rng.integers(-30, 30, g.shape), 0, 255).astype(np.uint8)
+        cv2.imwrite(str(tmp_path / "gt" / f"{i:06d}.rgb.png"), g)
+        cv2.imwrite(str(tmp_path / "a" / f"{i:06d}.rgb.png"), r)
+        rb = r if same or i != 1 else 255 - r
+        cv2.imwrite(str(tmp_path / "b" / f"{i:06d}.rgb.png"), rb)
+    return tmp_path / "gt", tmp_path / "a", tmp_path / "b"
+
+
+@pytest.mark.parametrize("same", [True, False])
+def test_colour_cache_reuses_only_identical_pairs(tmp_path, same):
+    gt, a, b = _pair_dirs(tmp_path, same)
+    cache: image.ColourCache = {}
+    ra = image.evaluate_renders(a, gt, with_lpips=False, cache=cache)
+    rb = image.evaluate_renders(b, gt, with_lpips=False, cache=cache)
+    assert len(cache) == (3 if same else 4)  # a differing render is evaluated, never taken from the cache
+    for r, d in ((ra, a), (rb, b)):  # the same numbers as without a cache (depth: none written, nan)
+        fresh = image.evaluate_renders(d, gt, with_lpips=False)
+        assert (r.psnr, r.ssim, r.n_rgb) == (fresh.psnr, fresh.ssim, fresh.n_rgb)
+    assert (ra.psnr == rb.psnr) is same

@@ -204,6 +204,7 @@ def _renders(run_dir: Path, res: dict, notes: list[str], depth_scale: float, wit
     # protocol folders are named by the run (random<N>, every<K>): take every one that lists frames
     found = sorted(p.parent.name for p in root.glob(f"*/{rf.FRAMES_TXT}"))
     protos = [p for p in PROTOCOLS if p in found] + [p for p in found if p not in PROTOCOLS]
+    cache: image.ColourCache = {}  # protocols share frames; GT-pose runs render the same image twice
     for proto in protos:
         frames_txt = root / proto / rf.FRAMES_TXT
         frames = None
@@ -218,7 +219,7 @@ def _renders(run_dir: Path, res: dict, notes: list[str], depth_scale: float, wit
                 continue
             try:
                 r = image.evaluate_renders(d, gt_dir, frames, depth_scale=depth_scale, with_lpips=with_lpips,
-                                           lpips_weights=lpips_weights)
+                                           lpips_weights=lpips_weights, cache=cache)
             except _EXPECTED as e:
                 notes.append(f"render.{proto}.{pose} skipped: {e}")
                 continue

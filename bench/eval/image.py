@@ -17,6 +17,7 @@ LPIPS: AlexNet v0.1 (:mod:`bench.eval.lpips`), inputs mapped to [-1, 1].
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -191,13 +192,23 @@ def read_frames_txt(path: Path) -> list[int]:
     return out
 
 
+# per-view colour metrics (PSNR, SSIM, LPIPS or None) keyed by the two images' bytes: the protocols
+# share frames, and a run on GT poses writes the same render for both pose sources
+ColourCache = dict[tuple[bytes, bytes], tuple[float, float, float | None]]
+
+
+def _digest(path: Path) -> bytes:
+    return hashlib.blake2b(path.read_bytes(), digest_size=16).digest()
+
+
 def evaluate_renders(render_dir: str | Path, gt_dir: str | Path, frames: list[int] | None = None,
                      depth_scale: float = DEPTH_SCALE, with_lpips: bool = True,
-                     lpips_weights: str | Path | None = None) -> RenderResult:
+                     lpips_weights: str | Path | None = None, cache: ColourCache | None = None) -> RenderResult:
     """Metrics over ``render_dir/%06d.{rgb,depth}.png`` vs ``gt_dir/%06d.{rgb,depth}.png``.
 
     ``frames`` defaults to every index with a render. Frames whose files are missing are skipped
-    (and noted); LPIPS is skipped with a note when its weights are absent.
+    (and noted); LPIPS is skipped with a note when its weights are absent. ``cache``: colour metrics
+    of image pairs already evaluated (same bytes, same numbers), shared across calls by the caller.
     """
     render_dir, gt_dir = Path(render_dir), Path(gt_dir)
     if frames is None:
@@ -220,20 +231,29 @@ def evaluate_renders(render_dir: str | Path, gt_dir: str | Path, frames: list[in
         r_rgb, g_rgb = render_dir / f"{i:06d}.rgb.png", gt_dir / f"{i:06d}.rgb.png"
         r_d, g_d = render_dir / f"{i:06d}.depth.png", gt_dir / f"{i:06d}.depth.png"
         if r_rgb.is_file() and g_rgb.is_file():
-            a, b = read_rgb(r_rgb), read_rgb(g_rgb)
-            if a.shape != b.shape:
-                raise BenchError(f"{r_rgb}: size {a.shape[1]}x{a.shape[0]} differs from ground truth {g_rgb} "
-                                 f"({b.shape[1]}x{b.shape[0]})")
-            ps.append(psnr(a, b))
-            ss.append(ssim(a, b))
-            if model is not None:
-                from bench.eval import lpips as _lp
+            key = (_digest(r_rgb), _digest(g_rgb))
+            hit = cache.get(key) if cache is not None else None
+            if hit is None or (model is not None and hit[2] is None):
+                a, b = read_rgb(r_rgb), read_rgb(g_rgb)
+                if a.shape != b.shape:
+                    raise BenchError(f"{r_rgb}: size {a.shape[1]}x{a.shape[0]} differs from ground truth {g_rgb} "
+                                     f"({b.shape[1]}x{b.shape[0]})")
+                lp_v = None
+                if model is not None:
+                    from bench.eval import lpips as _lp
 
-                try:
-                    lp.append(_lp.lpips_distance(np.clip(a, 0, 1), np.clip(b, 0, 1), model))
-                except BenchError as e:
-                    notes.append(f"lpips skipped: {e}")
-                    model = None
+                    try:
+                        lp_v = _lp.lpips_distance(np.clip(a, 0, 1), np.clip(b, 0, 1), model)
+                    except BenchError as e:
+                        notes.append(f"lpips skipped: {e}")
+                        model = None
+                hit = (psnr(a, b), ssim(a, b), lp_v)
+                if cache is not None:
+                    cache[key] = hit
+            ps.append(hit[0])
+            ss.append(hit[1])
+            if model is not None and hit[2] is not None:
+                lp.append(hit[2])
         else:
             missing += 1
         if r_d.is_file() and g_d.is_file():
