@@ -231,8 +231,8 @@ def evaluate_renders(render_dir: str | Path, gt_dir: str | Path, frames: list[in
         r_rgb, g_rgb = render_dir / f"{i:06d}.rgb.png", gt_dir / f"{i:06d}.rgb.png"
         r_d, g_d = render_dir / f"{i:06d}.depth.png", gt_dir / f"{i:06d}.depth.png"
         if r_rgb.is_file() and g_rgb.is_file():
-            key = (_digest(r_rgb), _digest(g_rgb))
-            hit = cache.get(key) if cache is not None else None
+            key = (_digest(r_rgb), _digest(g_rgb)) if cache is not None else None
+            hit = cache.get(key) if cache is not None and key is not None else None
             if hit is None or (model is not None and hit[2] is None):
                 a, b = read_rgb(r_rgb), read_rgb(g_rgb)
                 if a.shape != b.shape:
@@ -248,7 +248,7 @@ def evaluate_renders(render_dir: str | Path, gt_dir: str | Path, frames: list[in
                         notes.append(f"lpips skipped: {e}")
                         model = None
                 hit = (psnr(a, b), ssim(a, b), lp_v)
-                if cache is not None:
+                if cache is not None and key is not None:
                     cache[key] = hit
             ps.append(hit[0])
             ss.append(hit[1])
