@@ -382,13 +382,14 @@ class VariantConfig:
     """Sub-map manager behaviour switches; the harness's named ablations (``--ablate``) set these
     before the mapper is built. ``selection``: covis (local map selection by co-visibility) |
     every_n (no-lms: new sub-map every ``submaps.new_every`` keyframes) | single (one map per tracker
-    map, retrained on loop closure); ``fusion``: uncertainty (lowest sigma^2 per pixel) |
-    nearest_anchor."""
+    map, retrained on loop closure); ``fusion``: uncertainty (lowest sigma^2 per pixel, the paper's) |
+    nearest_anchor | observation_weight (not the paper's: the render whose keyframes observed its
+    surface most, sum of 1 / z^2; sigma^2 where none did; :func:`ngel.render.fusion.fuse_observation_weight`)."""
 
     selection: Literal["covis", "every_n", "single"] = "covis"
     adjust: bool = True  # loop-closing stage 1: sub-maps take their anchor's corrected pose
     finetune: bool = True  # loop-closing stage 2: fine-tune moved sub-maps
-    fusion: Literal["uncertainty", "nearest_anchor"] = "uncertainty"
+    fusion: Literal["uncertainty", "nearest_anchor", "observation_weight"] = "uncertainty"
 
 
 @dataclass

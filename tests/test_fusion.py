@@ -1,6 +1,7 @@
 import numpy as np
 
-from ngel.render.fusion import UNOBSERVED, fuse_by_anchor_distance, fuse_min_uncertainty, occluded_unseen
+from ngel.render.fusion import (UNOBSERVED, fuse_by_anchor_distance, fuse_min_uncertainty, fuse_observation_weight,
+                               occluded_unseen)
 from ngel.types import RenderOutput
 
 
@@ -72,3 +73,38 @@ def test_one_render_is_fused_without_asking_about_free_space():
     f = fuse_min_uncertainty([a], [4], seen_free=never_called, margin=0.1)
     np.testing.assert_array_equal(f.depth, a.depth)
     np.testing.assert_array_equal(f.submap_index, [[4, -1]])
+
+
+def test_observation_weight_fusion_prefers_the_render_observed_most():
+    """b renders the same wall more decisively (lower sigma^2) than a, but a's keyframes observed
+    it far more (nearer, more often): a wins where both observe; b alone where a did not; sigma^2
+    decides where neither has an observation weight."""
+    a = _r(np.full((1, 4), 1.0), np.array([[0.15, UNOBSERVED, 0.15, 0.15]]), 0.1)
+    b = _r(np.full((1, 4), 1.02), np.full((1, 4), 0.05), 0.9)
+    assert (fuse_min_uncertainty([a, b], [0, 1]).submap_index == 1).all()
+    asked = []
+
+    def weight(j, u, v, depth):
+        asked.append((j, u.tolist()))
+        return np.where(u == 2, 0.0, [5.0, 0.3][j])
+
+    f = fuse_observation_weight([a, b], [0, 1], weight)
+    np.testing.assert_array_equal(f.submap_index, [[0, 1, 1, 0]])
+    assert asked == [(0, [0, 2, 3]), (1, [0, 2, 3])]  # only where both observe
+    np.testing.assert_allclose(f.uncertainty, [[0.15, 0.05, 0.05, 0.15]])
+
+
+def test_observation_weight_fusion_keeps_the_occlusion_test_and_one_render():
+    a = _r(np.full((1, 2), 1.0), np.array([[0.10, 0.10]]), 0.1)
+    b = _r(np.full((1, 2), 3.0), np.array([[0.02, 0.02]]), 0.9)
+    never = lambda j, u, v, d: np.zeros(len(u), bool)  # noqa: E731
+    heavy_b = lambda j, u, v, d: np.full(len(u), [0.1, 9.0][j])  # noqa: E731
+    # b's far wall is behind a's, at points b never saw free: b counts as unobserved before weights
+    f = fuse_observation_weight([a, b], [0, 1], heavy_b, seen_free=never, margin=0.1)
+    np.testing.assert_array_equal(f.submap_index, [[0, 0]])
+
+    def never_called(j, u, v, d):
+        raise AssertionError("called for a single render")
+
+    f = fuse_observation_weight([a], [4], never_called, seen_free=never_called, margin=0.1)
+    np.testing.assert_array_equal(f.submap_index, [[4, 4]])

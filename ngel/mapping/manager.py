@@ -12,7 +12,7 @@ sub-maps whose occupied region is in the view (:mod:`ngel.mapping.views`); the m
 sub-maps' meshes (:func:`ngel.mesh.merge_submap_meshes`).
 
 Behaviour switches (``MapperConfig.variant``; the harness's ablations set them before building):
-``selection`` covis | every_n | single, ``adjust``, ``finetune``, ``fusion`` uncertainty | nearest_anchor.
+``selection`` covis | every_n | single, ``adjust``, ``finetune``, ``fusion`` uncertainty | nearest_anchor | observation_weight.
 """
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ class MapMemoryError(MemoryError):
 
 
 SELECTIONS = ("covis", "every_n", "single")
-FUSIONS = ("uncertainty", "nearest_anchor")
+FUSIONS = ("uncertainty", "nearest_anchor", "observation_weight")
 
 
 class SubmapManager:

@@ -12,6 +12,15 @@ With ``seen_free`` the fusion asks: where another sub-map renders a surface in f
 one's (by more than ``margin``), did this sub-map's keyframes see that point as free space? If
 not, nothing it knows contradicts the nearer surface, and its render there counts as unobserved
 (:func:`occluded_unseen`).
+
+``fuse_observation_weight`` (``mapper.variant.fusion = observation_weight``, not the paper's
+criterion; an option, the default stays the lowest sigma^2): sigma^2 says how decisive a sub-map's
+occupancy is, not how well it observed the surface. A sub-map that saw a wall from 4 m in five
+keyframes (depth noise growing with z^2, few pixels on it) can end sharper than the one that saw
+it from 2 m in thirty keyframes whose small pose residuals soften it. Here, after the same
+occlusion test, the render whose own keyframes observed its surface point most wins: the sum of
+1 / z^2 over the keyframes that measured it as surface, ~ the training rays the sub-map drew on
+it; sigma^2 decides where no render has such an observation.
 """
 from __future__ import annotations
 
@@ -24,6 +33,9 @@ from ngel.types import RenderOutput
 UNOBSERVED = 0.25
 SURFACE_ACC = 0.5  # a render with at least this accumulated weight has a surface at its depth
 
+# obs_weight(j, u, v, depth): per pixel, the observation weight (>= 0; 0: never observed as surface)
+# of the camera-ray point at ``depth`` [m] in the keyframes of the j-th rendered sub-map
+ObsWeight = Callable[[int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 # seen_free(j, u, v, depth): per pixel (u, v) (int arrays), whether the keyframes of the j-th
 # rendered sub-map saw the camera-ray point at ``depth`` [m] as free space (bool array)
 SeenFree = Callable[[int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -39,6 +51,30 @@ def fuse_min_uncertainty(renders: list[RenderOutput], ids: list[int], seen_free:
     if seen_free is not None and len(renders) > 1:
         unc = np.where(occluded_unseen(renders, seen_free, margin), np.float32(UNOBSERVED), unc)
     best = np.argmin(unc, axis=0)
+    return _gather(renders, ids, best, unc)
+
+
+def fuse_observation_weight(renders: list[RenderOutput], ids: list[int], obs_weight: ObsWeight,
+                            seen_free: SeenFree | None = None, margin: float = 0.0) -> RenderOutput:
+    """Per pixel the observing render (sigma^2 < 0.25 after :func:`occluded_unseen`) with the largest
+    ``obs_weight`` of its surface point (asked only where two or more renders observe the pixel);
+    the lowest sigma^2 where no observing render has a weight above 0, and on ties."""
+    if not renders:
+        raise ValueError("fuse: no renders")
+    unc = np.stack([r.uncertainty for r in renders])
+    if len(renders) == 1:
+        return _gather(renders, ids, np.zeros(unc.shape[1:], np.int64), unc)
+    if seen_free is not None:
+        unc = np.where(occluded_unseen(renders, seen_free, margin), np.float32(UNOBSERVED), unc)
+    observed = unc < UNOBSERVED
+    contested = observed.sum(0) >= 2
+    weight = np.zeros(unc.shape)
+    for j, r in enumerate(renders):
+        v, u = np.nonzero(observed[j] & contested)
+        if v.size:
+            weight[j][v, u] = np.asarray(obs_weight(j, u, v, r.depth[v, u]), dtype=np.float64)
+    top = weight == weight.max(0, keepdims=True)  # all True where no render has a weight
+    best = np.argmin(np.where(top & (observed | ~observed.any(0)), unc, np.inf), axis=0)
     return _gather(renders, ids, best, unc)
 
 

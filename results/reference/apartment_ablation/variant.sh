@@ -2,6 +2,8 @@
 # step 2: one variant replayed on the recording. usage: variant.sh NAME FIRST_FRAME [ablation]
 # WT (worktree, default /work/wt/abl) and SWEEP (run folders, default /work/runs/abl/sweep) may be set;
 # the fusion fix's re-runs: WT=/work/wt/fuse SWEEP=/work/runs/fuse/sweep
+# EXTRA: more run arguments, e.g. (issue #16, helper loop2) WT=/work/wt/loop2 SWEEP=/work/runs/loop2/sweep
+#   EXTRA="--set mapper.variant.fusion=observation_weight"
 set -e
 WT=${WT:-/work/wt/abl}; SWEEP=${SWEEP:-/work/runs/abl/sweep}
 cd $WT && source /work/main/.venv/bin/activate && export PYTHONPATH=$WT NGEL_CACHE=/work/main/.cache
@@ -14,5 +16,5 @@ S="--set mapper.train.rays_per_iter=1000 --set mapper.train.iters_per_keyframe=5
 echo "start $NAME $(date) $(uptime)"
 nice -n 19 python -m bench.cli run --scene synthetic/apartment --set dataset.path=/work/runs/abl/data/apartment \
   --tracker replay --set tracker.replay.path=/work/runs/abl/orb-record --mapper ngel $S $ABL \
-  --out $SWEEP/$NAME --quiet
+  $EXTRA --out $SWEEP/$NAME --quiet
 echo "end $NAME $(date) $(uptime)"
