@@ -27,26 +27,30 @@ def tum2T(r):
 f0 = seq.load(0); T0 = tum2T(est[round(f0.timestamp, 6)]); gt_to_est = T0 @ se3.inv(f0.gt_pose)
 print("submaps", len(M), "anchors", mp.anchors, "kf per submap", [len(s.keyframes) for s in M])
 
-def per_ray(sm, o, d, chunk=4096):
-    """per ray: stats over samples (no early stop): mean_es (current: samples with T>1e-4), sum_all, acc, depth, nS, T-weighted."""
-    res = {k: [] for k in ("mean_es", "sum_es", "sum_all", "acc", "depth", "n_es", "tw", "first_t")}
+def ray_chunks(sm, o, d, chunk=4096):
+    """per chunk of rays (no early stop, no grad): n, sample ray ids, sample depths t, occupancy, T (shared with loop2/)."""
     for s in range(0, o.shape[0], chunk):
         oo, dd = o[s:s+chunk], d[s:s+chunk]; n = oo.shape[0]
         with torch.no_grad():
             smp = trace(sm, oo, dd, None, jitter=False)
             rid = smp.sample_ray_id(); t = smp.t.reshape(-1)
             z = field.features_at(sm, smp.hits.voxel, smp.u); occ = field.occupancy(sm, z).float()
-            T = exclusive_transmittance(occ, rid, n)
-            w = T * occ
-            es = (T > 1e-4).float()
-            v = occ * (1 - occ)
-            Z = lambda x: torch.zeros(n).index_add_(0, rid, x)
-            cnt = Z(es)
-            res["mean_es"].append(torch.where(cnt > 0, Z(v * es) / cnt.clamp(min=1), torch.full((n,), 0.25)))
-            res["sum_es"].append(Z(v * es)); res["sum_all"].append(Z(v)); acc = Z(w)
-            res["acc"].append(acc); res["depth"].append(Z(w * t) / acc.clamp(min=1e-6)); res["n_es"].append(cnt)
-            res["tw"].append(Z(T * v))
-            ft = torch.full((n,), np.inf); ft.scatter_reduce_(0, rid, t, "amin"); res["first_t"].append(ft)
+            yield n, rid, t, occ, exclusive_transmittance(occ, rid, n)
+
+def per_ray(sm, o, d, chunk=4096):
+    """per ray: stats over samples (no early stop): mean_es (current: samples with T>1e-4), sum_all, acc, depth, nS, T-weighted."""
+    res = {k: [] for k in ("mean_es", "sum_es", "sum_all", "acc", "depth", "n_es", "tw", "first_t")}
+    for n, rid, t, occ, T in ray_chunks(sm, o, d, chunk):
+        w = T * occ
+        es = (T > 1e-4).float()
+        v = occ * (1 - occ)
+        Z = lambda x: torch.zeros(n).index_add_(0, rid, x)
+        cnt = Z(es)
+        res["mean_es"].append(torch.where(cnt > 0, Z(v * es) / cnt.clamp(min=1), torch.full((n,), 0.25)))
+        res["sum_es"].append(Z(v * es)); res["sum_all"].append(Z(v)); acc = Z(w)
+        res["acc"].append(acc); res["depth"].append(Z(w * t) / acc.clamp(min=1e-6)); res["n_es"].append(cnt)
+        res["tw"].append(Z(T * v))
+        ft = torch.full((n,), np.inf); ft.scatter_reduce_(0, rid, t, "amin"); res["first_t"].append(ft)
     return {k: torch.cat(v).numpy() for k, v in res.items()}
 
 out = {}
