@@ -67,7 +67,8 @@ def build_tracker(cfg: RunConfig, intrinsics, run_dir: Path, fps: float = 10.0):
     from bench.vocab_asset import resolve_vocab
     from ngel.registry import TRACKERS, TrackerContext
 
-    return TRACKERS.build(cfg.tracker, TrackerContext(intrinsics, run_dir, fps, cfg.seed, resolve_vocab))
+    return TRACKERS.build(cfg.tracker, TrackerContext(intrinsics, run_dir, fps, cfg.seed, resolve_vocab,
+                                                      realtime=cfg.replay.mode == "realtime"))
 
 
 def build_mapper(cfg: RunConfig, loop_hook=None, clock=None):

@@ -203,6 +203,10 @@ class OrbConfig:
     th_depth: PosFloat = 40.0
     poll_every: PosInt = 1  # export keyframe poses every n frames
     worker: bool = True  # run ORB-SLAM3 in its own process
+    # track: hand a keyframe to mapping when track() returns (at its tracking pose); export: when it shows
+    # up in the keyframe export (after ORB-SLAM3's local mapping took it); ngel/tracking/orbslam3.py,
+    # "Early keyframes"; auto = track in real-time replay, export in lock-step
+    keyframe_signal: Literal["auto", "track", "export"] = "auto"
 
 
 @dataclass

@@ -180,7 +180,10 @@ def _orb(t: TrackerConfig, ctx: TrackerContext):
     from ngel.tracking.orbslam3 import make_tracker
 
     vocab = ctx.resolve_vocab(t.orb.vocab) if ctx.resolve_vocab is not None else t.orb.vocab
-    return make_tracker(vocab, ctx.intrinsics, t.orb, log_path=ctx.work_dir / "orbslam3.log",
+    orb = t.orb
+    if orb.keyframe_signal == "auto":  # early keyframes where latency counts: real-time replay
+        orb = dataclasses.replace(orb, keyframe_signal="track" if ctx.realtime else "export")
+    return make_tracker(vocab, ctx.intrinsics, orb, log_path=ctx.work_dir / "orbslam3.log",
                         depth_scale=1.0, work_dir=ctx.work_dir, fps=ctx.fps)
 
 

@@ -74,3 +74,18 @@ def test_gradcheck_float64():
         return interpolate_shared(feats, rows, multilevel_weights_cm(u, sub))
 
     assert torch.autograd.gradcheck(f, (feats, u), eps=1e-6, atol=1e-6)
+
+
+def test_merge_sorted_equals_sorting_the_concatenation():
+    from ngel.octree.features import merge_sorted
+
+    g = torch.Generator().manual_seed(0)
+    allc = torch.randperm(5000, generator=g)[:1200].long() * 7
+    old, new = torch.sort(allc[:900]).values, torch.sort(allc[900:]).values
+    r_old, r_new = torch.arange(900, dtype=torch.int32), torch.arange(900, 1200, dtype=torch.int32)
+    c, r = merge_sorted(old, r_old, new, r_new)
+    cat_c, cat_r = torch.cat([old, new]), torch.cat([r_old, r_new])
+    order = torch.argsort(cat_c)
+    assert torch.equal(c, cat_c[order]) and torch.equal(r, cat_r[order])
+    c0, r0 = merge_sorted(old[:0], r_old[:0], new, r_new)  # into an empty table
+    assert torch.equal(c0, new) and torch.equal(r0, r_new)

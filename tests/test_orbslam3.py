@@ -165,6 +165,16 @@ class FakeResult:
         self.num_tracked_points = 100 if self.ok else 0
 
 
+def _exact_points(depth, pose, K=K, step=2):
+    """World points (float32) unprojected from every ``step``-th pixel of ``depth`` at ``pose``, as
+    ORB-SLAM3 creates a new keyframe's map points."""
+    v, u = np.mgrid[0:depth.shape[0]:step, 0:depth.shape[1]:step]
+    u, v = u.ravel() + 0.3, v.ravel() + 0.6  # keypoints sit at sub-pixel positions
+    z = depth[v.astype(int), u.astype(int)].astype(np.float64)
+    pc = np.stack([(u - K.cx) / K.fx * z, (v - K.cy) / K.fy * z, z], axis=1)
+    return (pc @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+
+
 def make_fake_binding(script):
     """script[i] = (state, kf_action): kf_action 'kf' = the previous frame becomes a keyframe
     (ORB-SLAM3 reports keyframes about a frame late), 'newmap' = the map is replaced."""
@@ -184,6 +194,14 @@ def make_fake_binding(script):
             state, action = script[self.i]
             if action == "kf" and self.i > 0:
                 self.kfs.append((self.ts[-2], _pose(0.01 * (self.i - 1))))
+            if getattr(self, "late", None) is not None:  # an "early" keyframe of the previous frame, local-BA moved
+                self.kfs.append(self.late)
+                self.late = None
+            self.created = np.zeros((0, 3), np.float32)
+            if action in ("early", "early_culled"):  # this frame becomes a keyframe: points at its exact depth
+                self.created = _exact_points(depth, _pose(0.01 * self.i))
+                if action == "early":
+                    self.late = (t, se3.make(np.eye(3), np.array([0.0, 0.002, 0.0])) @ _pose(0.01 * self.i))
             if action == "newmap":
                 self.kfs = []
             if action == "loop":  # loop correction: every keyframe moves 5 cm along x
@@ -194,7 +212,7 @@ def make_fake_binding(script):
             return FakeResult(state, pose)
 
         def tracked_map_points(self):
-            return np.arange(60, dtype=np.float32).reshape(20, 3) * 0.1
+            return np.concatenate([np.arange(60, dtype=np.float32).reshape(20, 3) * 0.1, self.created])
 
         def map_changed(self):
             c, self.changed = getattr(self, "changed", False), False
@@ -279,6 +297,88 @@ def test_covisibility_and_poll_every_with_fake_binding(vocab5, tmp_path):
     kf3 = res[5].new_keyframes[0]
     assert kf3.frame is frames[3] and kf3.covisible == {0: 1.0}
     tr.close()
+
+
+def test_early_keyframes_with_fake_binding(vocab5, tmp_path):
+    """tracker.orb.keyframe_signal track: the frame that became a keyframe is handed out by its own
+    track() at its tracking pose; the export's later pose arrives as a LOCAL_BA update (no second
+    keyframe); a keyframe the export never lists is reported removed once a later one is exported."""
+    S = FakeState
+    script = [(S.OK, None), (S.OK, "early"), (S.OK, None), (S.OK, "early_culled"), (S.OK, None), (S.OK, "early"),
+              (S.OK, None), (S.OK, None)]
+    log = tmp_path / "orb.log"
+    tr = O.OrbSlam3Tracker(K, OrbConfig(keyframe_signal="track"), vocab_path=vocab5, log_path=log,
+                           binding=make_fake_binding(script), capture_stdout=False)
+    frames = [_frame(i) for i in range(len(script))]
+    res = [tr.track(f) for f in frames]
+    got = {r.frame_index: [kf.kf_id for kf in r.new_keyframes] for r in res if r.new_keyframes}
+    assert got == {1: [1], 3: [3], 5: [5]}  # each at its own frame
+    kf1 = res[1].new_keyframes[0]
+    assert kf1.frame is frames[1]
+    np.testing.assert_allclose(kf1.pose, _pose(0.01))  # the tracking pose
+    ba = [r.pose_update for r in res if r.pose_update is not None]
+    assert ba[0].frame_index == 2 and ba[0].kind is PoseUpdateKind.LOCAL_BA and sorted(ba[0].poses) == [1]
+    np.testing.assert_allclose(ba[0].poses[1][1, 3], 0.002, atol=1e-6)
+    assert not any(3 in u.removed for u in ba if u.frame_index < 6)  # pending while nothing later is exported
+    assert [u.removed for u in ba if u.removed] == [(3,)] and next(u for u in ba if u.removed).frame_index == 6
+    st = tr.stats()
+    assert st["early_kf"] == 3 and st["early_kf_refuted"] == 1
+    np.testing.assert_allclose(st["early_export_cm_p50"], 0.2, atol=1e-3)
+    tr.close()
+    assert "early keyframes: 3 handed out at track() return, 1 never exported" in log.read_text()
+
+
+def test_keyframe_signal_export_keeps_export_path(vocab5, tmp_path):
+    S = FakeState
+    script = [(S.OK, None), (S.OK, "early"), (S.OK, None), (S.OK, None)]
+    tr = O.OrbSlam3Tracker(K, OrbConfig(keyframe_signal="export"), vocab_path=vocab5, log_path=tmp_path / "l.log",
+                           binding=make_fake_binding(script), capture_stdout=False)
+    res = [tr.track(_frame(i)) for i in range(len(script))]
+    got = {r.frame_index: [kf.kf_id for kf in r.new_keyframes] for r in res if r.new_keyframes}
+    assert got == {2: [1]}  # when the export lists it
+    np.testing.assert_allclose(res[2].new_keyframes[0].pose[1, 3], 0.002, atol=1e-6)  # at the exported pose
+    tr.close()
+
+
+def test_keyframe_signal_counts_points_at_exact_depth():
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(0.5, 3.0, (48, 64)).astype(np.float32)
+    pose = se3.make(se3.exp_so3(np.array([0.1, -0.2, 0.05])), np.array([0.3, -0.1, 0.2]))
+    new = _exact_points(depth, pose)
+    old = new[::3].astype(np.float64) + rng.normal(0, 0.003, (len(new[::3]), 3))  # tracked from earlier keyframes
+    sig = O.KeyframeSignal(K, min_points=50)
+    assert sig.created(old, pose, depth) == 0
+    assert sig.created(np.concatenate([old, new]), pose, depth) == len(new)
+    assert sig.is_keyframe(np.concatenate([old, new]), pose, depth) is False  # the same points again: not new
+    assert sig.created(new, None, depth) == 0  # lost frame
+    # distortion: ORB-SLAM3 reads the depth at the distorted keypoint, unprojects the undistorted one
+    Kd = Intrinsics(585.0, 585.0, 32.0, 24.0, 64, 48, (0.1, -0.05, 0.001, 0.002))
+    v, u = np.mgrid[4:44:2, 4:60:2]
+    x, y = (u.ravel() + 0.3 - Kd.cx) / Kd.fx, (v.ravel() + 0.6 - Kd.cy) / Kd.fy  # undistorted normalised
+    xd, yd = O.distort(Kd, x, y)
+    ud, vd = Kd.fx * xd + Kd.cx, Kd.fy * yd + Kd.cy
+    z = depth[vd.astype(int), ud.astype(int)].astype(np.float64)
+    pts = (np.stack([x * z, y * z, z], axis=1) @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+    n = O.KeyframeSignal(Kd).created(pts, pose, depth)
+    assert n >= 0.95 * len(pts)  # a few may cross a pixel boundary in float32 round-off
+    assert O.KeyframeSignal(K).created(pts, pose, depth) < 0.2 * len(pts)  # wrong model: mostly misses
+
+
+def test_book_pending_early_keyframes():
+    book = O.KeyframeBook(pending_polls=2)
+    for i in range(6):
+        book.register_frame(i / 30.0, i)
+    book.accept_early(1, _pose(0.01))
+    u = book.update([], 1)
+    assert u.update is None and book.pending == {1: 1}  # not removed while pending
+    u = book.update([(1 / 30.0, _pose(0.01))], 2)
+    assert [c[0] for c in u.confirmed] == [1] and u.update is None and not book.pending  # same pose: no update
+    book.accept_early(3, _pose(0.03))
+    u = book.update([(1 / 30.0, _pose(0.01))], 3)
+    u = book.update([(1 / 30.0, _pose(0.01))], 4)
+    assert u.update is None and book.pending == {3: 2}
+    u = book.update([(1 / 30.0, _pose(0.01))], 5)  # pending_polls reached
+    assert u.refuted == [3] and u.update is not None and u.update.removed == (3,)
 
 
 def test_rejects_bad_vocab_before_native_code(tmp_path):

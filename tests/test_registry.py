@@ -43,6 +43,20 @@ def test_builtins_build_by_name(tmp_path):
     assert isinstance(tsdf, TsdfMapper) and tsdf.cfg.voxel_size == MapperConfig().tsdf.voxel_size
 
 
+def test_orb_keyframe_signal_auto_follows_the_replay_mode(tmp_path, monkeypatch):
+    """tracker.orb.keyframe_signal: auto is track in real-time replay (TrackerContext.realtime), export
+    in lock-step; an explicit value is kept."""
+    import ngel.tracking.orbslam3 as orb
+
+    seen = []
+    monkeypatch.setattr(orb, "make_tracker", lambda vocab, intr, cfg, **kw: seen.append(cfg.keyframe_signal))
+    for realtime, value in [(True, "auto"), (False, "auto"), (False, "track"), (True, "export")]:
+        cfg = TrackerConfig(kind="orb")
+        cfg.orb.keyframe_signal = value
+        registry.TRACKERS.build(cfg, TrackerContext(K, tmp_path, realtime=realtime))
+    assert seen == ["track", "export", "track", "export"]
+
+
 def test_registering_a_builtin_is_one_line_and_names_are_unique():
     r = registry.Registry("tracker", "ngel.test-none")
     r.add("g", "ngel.registry:_gt")  # lazy module:function reference

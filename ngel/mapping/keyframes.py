@@ -8,6 +8,7 @@ valid-depth pixels, which is all ray sampling needs.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Iterator
 
@@ -54,6 +55,15 @@ def frame_points(frame: Frame, rel: np.ndarray, max_points: int) -> np.ndarray:
     return (pts @ rel[:3, :3].T.astype(np.float32)) + rel[:3, 3].astype(np.float32)
 
 
+@functools.lru_cache(maxsize=4)
+def image_dirs(K: Intrinsics, h: int, w: int) -> torch.Tensor:
+    """(h * w, 3) float32 camera-frame directions (unit z, :func:`ngel.geometry.camera.pixel_dirs`) of
+    every pixel of an ``h`` x ``w`` image, row-major (flat index ``v * w + u``); cached per intrinsics.
+    Read-only: gather from it (``index_select``), never write to it."""
+    v, u = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
+    return pixel_dirs(K, u.reshape(-1), v.reshape(-1))
+
+
 class KeyframeStore:
     """Keyframes by id in insertion order (the first is the sub-map's anchor)."""
 
@@ -83,16 +93,17 @@ class KeyframeStore:
         return self._kfs[next(iter(self._kfs))] if self._kfs else None
 
     def add(self, kf_id: int, frame: Frame, rel: np.ndarray) -> StoredKeyframe:
-        """Store a frame at sub-map-frame pose ``rel``."""
+        """Store a frame at sub-map-frame pose ``rel``. The valid pixels' directions are gathered from
+        a per-intrinsics grid (:func:`image_dirs`: the same float32 values as computing them per pixel,
+        a fraction of the time)."""
         K = frame.intrinsics
         h, w = frame.depth.shape
-        depth = torch.from_numpy(np.ascontiguousarray(frame.depth, dtype=np.float32)).reshape(-1)
+        d_np = np.ascontiguousarray(frame.depth, dtype=np.float32).reshape(-1)
+        depth = torch.from_numpy(d_np)
         rgb = torch.from_numpy(np.ascontiguousarray(frame.rgb, dtype=np.uint8)).reshape(-1, 3)
-        valid = torch.nonzero(depth > 0).squeeze(1)
-        u = (valid % w).to(torch.float32)
-        v = (valid // w).to(torch.float32)
+        valid = torch.from_numpy(np.flatnonzero(d_np > 0).astype(np.int64, copy=False))
         kf = StoredKeyframe(rgb.to(self.device), depth.to(self.device), valid.to(self.device),
-                            pixel_dirs(K, u, v).to(self.device), rel, K)
+                            image_dirs(K, h, w).index_select(0, valid).to(self.device), rel, K)
         self._kfs[kf_id] = kf
         return kf
 

@@ -100,6 +100,20 @@ def interpolate_shared(features: torch.Tensor, corner_rows: torch.Tensor, weight
     return _SharedInterp.apply(features, corner_rows, weights_cm)
 
 
+def merge_sorted(codes: torch.Tensor, rows: torch.Tensor, new_codes: torch.Tensor,
+                 new_rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sorted ``codes`` (N,) with their ``rows`` plus sorted ``new_codes`` (M,), none of them in
+    ``codes``, with ``new_rows`` -> the merged sorted codes and rows (what sorting the concatenation
+    gives, without the sort: each new code goes to its rank among the old ones plus its own index)."""
+    at_new = torch.searchsorted(codes, new_codes) + torch.arange(new_codes.numel(), device=codes.device)
+    keep = torch.ones(codes.numel() + new_codes.numel(), dtype=torch.bool, device=codes.device)
+    keep[at_new] = False
+    at_old = torch.nonzero(keep).squeeze(1)
+    out_c = codes.new_empty(keep.numel()).index_copy_(0, at_old, codes).index_copy_(0, at_new, new_codes)
+    out_r = rows.new_empty(keep.numel()).index_copy_(0, at_old, rows).index_copy_(0, at_new, new_rows)
+    return out_c, out_r
+
+
 def grow_param_in_optimizer(opt: torch.optim.Optimizer | None, old: nn.Parameter, new: nn.Parameter) -> None:
     """Swap ``old`` for ``new`` (same trailing shape, more leading rows) in ``opt``, padding the
     per-parameter state tensors of matching leading size with zeros (Adam moments); scalar state
@@ -177,10 +191,7 @@ class CornerFeatures(nn.Module):
             if fresh.numel():
                 rows = torch.arange(n_total, n_total + fresh.numel(), device=self.device, dtype=torch.int32)
                 n_total += fresh.numel()
-                allc = torch.cat([old, fresh])
-                allr = torch.cat([self.corner_rows[j], rows])
-                order = torch.argsort(allc)
-                self.corner_codes[j], self.corner_rows[j] = allc[order], allr[order]
+                self.corner_codes[j], self.corner_rows[j] = merge_sorted(old, self.corner_rows[j], fresh, rows)
                 new_rows.append(fresh.numel())
         n_add = n_total - self.n_corners
         if n_add:
@@ -193,10 +204,12 @@ class CornerFeatures(nn.Module):
             self.voxel_rows, self.voxel_sub = self._voxel_cache(octree.coords(octree.depth))
         else:  # old voxels keep their cache rows at their new ranks; only the new ones are computed
             rows_new, sub_new = self._voxel_cache(new_xyz)
+            at_old = torch.searchsorted(fine, prev)  # prev is a subset of fine, both sorted
+            at_new = torch.nonzero(is_new).squeeze(1)
             rows = self.voxel_rows.new_empty((fine.numel(), self.voxel_rows.shape[1]))
             sub = self.voxel_sub.new_empty((fine.numel(),) + tuple(self.voxel_sub.shape[1:]))
-            rows[~is_new], sub[~is_new] = self.voxel_rows, self.voxel_sub
-            rows[is_new], sub[is_new] = rows_new, sub_new
+            rows.index_copy_(0, at_old, self.voxel_rows).index_copy_(0, at_new, rows_new)
+            sub.index_copy_(0, at_old, self.voxel_sub).index_copy_(0, at_new, sub_new)
             self.voxel_rows, self.voxel_sub = rows, sub
         self._cached_fine = fine
         self.cache_version = octree.version

@@ -16,13 +16,15 @@ class TrackerContext:
     """Dependencies a tracker is built with. ``intrinsics``: of the frames as delivered (after
     crop/resize); ``work_dir``: the run folder (the tracker may write logs and scratch files there);
     ``fps``: the sequence's frame rate [Hz]; ``resolve_vocab``: the harness's lookup from a configured
-    ORB vocabulary path (``''`` = the default) to a file."""
+    ORB vocabulary path (``''`` = the default) to a file; ``realtime``: frames come on the wall clock
+    (real-time replay), where a tracker may trade determinism for latency (``tracker.orb.keyframe_signal``)."""
 
     intrinsics: Intrinsics
     work_dir: Path
     fps: float = 10.0
     seed: int = 0
     resolve_vocab: Callable[[str], Path] | None = None
+    realtime: bool = False
 
 
 class Tracker(Protocol):

@@ -14,6 +14,20 @@ to ``/dev/shm``) every ``poll_every`` frames and diffing it with what was report
 - keyframes of an earlier (inactive) map reappearing in the export (ORB-SLAM3 merged maps, which
   ``map_changed`` does not report) -> ``PoseUpdate(MAP_MERGE)`` with every current pose.
 
+Early keyframes (``tracker.orb.keyframe_signal: track``; ``auto`` is ``track`` in real-time replay):
+ORB-SLAM3 adds a keyframe to its map (and so to the export) only when its local-mapping thread
+takes it, ~0.17 s after the frame's release on 7-Scenes, and the binding has no keyframe call. But
+when Tracking makes the current frame a keyframe (RGB-D), it creates map points from that frame's
+close depth pixels right away and leaves them in the frame's matches, which ``tracked_map_points``
+returns: each such point lies *exactly* at its pixel's depth at the frame's pose (unprojected from
+it), while points tracked from earlier keyframes differ from the measured depth by noise and BA
+(:class:`KeyframeSignal`: 7-Scenes redkitchen 0-299, every 3rd frame, lock-step: 275-794 such points
+on every frame the final export lists as a keyframe, 0-1 on the others). Such a frame is handed to
+mapping when ``track`` returns, at its tracking pose (the motion-only-BA pose ORB-SLAM3 gives the
+new keyframe too); the export confirms it later and a local-BA pose change arrives as a LOCAL_BA
+update like any other (:class:`KeyframeBook`, pending keyframes). A keyframe the signal misses is
+still handed out when the export lists it. Lock-step keeps the export path (deterministic order).
+
 Lost tracking: ``TrackResult.state`` is LOST and ``pose`` None whenever the native result is not
 ``ok`` (RECENTLY_LOST gives identity poses, so ``pose_valid`` is never used). After ~3 s lost,
 ORB-SLAM3 starts a new map with its own world frame: we detect it (native state goes through
@@ -213,10 +227,19 @@ class BookUpdate:
     update: PoseUpdate | None = None
     unknown: int = 0  # exported timestamps that match no frame we fed
     held: int = 0  # keyframes of a loop-like pose change held back, waiting for map_changed
+    confirmed: list[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=list)  # early: (kf_id, handed-out pose, exported)
+    refuted: list[int] = field(default_factory=list)  # early keyframes the export never listed (reported removed)
 
 
 class KeyframeBook:
     """Turns successive keyframe exports into new keyframes and pose updates (no C++ involved).
+
+    Early keyframes (:meth:`accept_early`): handed out before the export lists them, they are
+    *pending* until it does (not reported as removed meanwhile); the first export that lists one
+    confirms it (``BookUpdate.confirmed``; a pose change against the handed-out pose is a LOCAL_BA
+    update as usual). ORB-SLAM3's local mapping takes keyframes in order, so a pending keyframe that
+    the export still lacks once it lists a later one, or after ``pending_polls`` polls, was culled or
+    never was one: it is reported in ``removed`` (``BookUpdate.refuted``).
 
     Loop-correction race: ORB-SLAM3 moves the keyframes (loop correction, essential graph) before it
     raises ``map_changed``, so one export can show a loop's pose changes without the flag. A
@@ -227,7 +250,9 @@ class KeyframeBook:
     """
 
     def __init__(self, pose_eps_m: float = 1e-3, pose_eps_deg: float = 0.05, loop_like_min: int = 30,
-                 hold_polls: int = 3) -> None:
+                 hold_polls: int = 3, pending_polls: int = 50) -> None:
+        self.pending_polls = pending_polls
+        self.pending: dict[int, int] = {}  # early keyframes not yet in the export -> polls since handed out
         self.pose_eps_m = pose_eps_m
         self.pose_eps_deg = pose_eps_deg
         self.loop_like_min = loop_like_min
@@ -247,7 +272,23 @@ class KeyframeBook:
         """ORB-SLAM3 started a new map: the current keyframes become an inactive map."""
         self.parked.update(self.current)
         self.current = {}
+        self.pending.clear()
         self.generation += 1
+
+    def _settle_pending(self, exported: dict[int, np.ndarray], out: BookUpdate) -> set[int]:
+        """Confirm the pending keyframes ``exported`` lists, refute the overdue ones (class docstring);
+        returns the ids still pending."""
+        last = max(exported, default=-1)
+        for i in sorted(self.pending):
+            if i in exported:
+                out.confirmed.append((i, self.current[i].copy(), exported[i].copy()))
+                del self.pending[i]
+            elif last > i or self.pending[i] >= self.pending_polls:
+                out.refuted.append(i)
+                del self.pending[i]
+            else:
+                self.pending[i] += 1
+        return set(self.pending)
 
     def update(self, entries: list[tuple[float, np.ndarray]], frame_index: int,
                map_changed: bool = False) -> BookUpdate:
@@ -260,9 +301,10 @@ class KeyframeBook:
                 continue
             if idx not in self.ignored:
                 exported[idx] = pose
+        waiting = self._settle_pending(exported, out)
         reappeared = [i for i in exported if i not in self.current and i in self.parked]
         fresh = sorted(i for i in exported if i not in self.emitted)
-        removed = tuple(sorted(i for i in self.current if i not in exported))
+        removed = tuple(sorted(i for i in self.current if i not in exported and i not in waiting))
         out.new = [(i, exported[i]) for i in fresh]
         known = [i for i in exported if i in self.emitted]  # incl. reappeared
         if reappeared:
@@ -296,8 +338,69 @@ class KeyframeBook:
         self.emitted.add(kf_id)
         self.current[kf_id] = pose.copy()
 
+    def accept_early(self, kf_id: int, pose: np.ndarray) -> None:
+        """The tracker handed keyframe ``kf_id`` out before the export listed it (pending)."""
+        self.accept(kf_id, pose)
+        self.pending[kf_id] = 0
+
     def ignore(self, kf_id: int) -> None:
         self.ignored.add(kf_id)
+
+
+# ----------------------------------------------------------------------------- early keyframes
+
+def pose_diff(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(translation [cm], rotation [deg]) between two camera-to-world poses."""
+    c = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1.0) / 2.0
+    return float(np.linalg.norm(a[:3, 3] - b[:3, 3]) * 100.0), math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def distort(intr: Intrinsics, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV radial-tangential distortion (k1, k2, p1, p2[, k3]) of normalised coordinates."""
+    d = list(intr.distortion) + [0.0] * max(0, 5 - len(intr.distortion))
+    k1, k2, p1, p2, k3 = d[:5]
+    if not any(d[:5]):
+        return x, y
+    r2 = x * x + y * y
+    rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    return x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x), y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+
+
+class KeyframeSignal:
+    """Did ORB-SLAM3 make the frame just tracked a keyframe? (module docstring, early keyframes)
+
+    :meth:`created` counts the tracked map points (world, (N, 3)) whose camera-frame depth at the
+    tracked pose equals the frame's depth image at the pixel ORB-SLAM3 read it from (the distorted
+    keypoint position, truncated to integers) within ``tol_m`` (float32 round-off is ~1e-6 m) and that
+    the previous frame did not track (bit-identical positions: a static camera re-observing the last
+    keyframe's points); ``min_points`` of them make the frame a keyframe."""
+
+    def __init__(self, intr: Intrinsics, tol_m: float = 1e-5, min_points: int = 50) -> None:
+        self.intr, self.tol_m, self.min_points = intr, tol_m, min_points
+        self._prev: set[bytes] = set()
+
+    def created(self, points: np.ndarray, pose: np.ndarray | None, depth: np.ndarray) -> int:
+        keys = [p.tobytes() for p in np.asarray(points, dtype=np.float64).reshape(-1, 3)]
+        prev, self._prev = self._prev, set(keys)
+        if pose is None or not keys:
+            return 0
+        K = self.intr
+        pc = (np.asarray(points, dtype=np.float64) - pose[:3, 3]) @ pose[:3, :3]  # world -> camera
+        z = pc[:, 2]
+        front = z > 1e-6
+        zs = np.where(front, z, 1.0)
+        xd, yd = distort(K, pc[:, 0] / zs, pc[:, 1] / zs)
+        u, v = K.fx * xd + K.cx, K.fy * yd + K.cy
+        h, w = depth.shape
+        ok = front & (u >= 0) & (v >= 0) & (u < w) & (v < h)
+        d = np.zeros_like(z)
+        d[ok] = depth[v[ok].astype(np.int64), u[ok].astype(np.int64)]
+        ok &= (d > 0) & (np.abs(z - d) < self.tol_m)
+        ok &= np.array([k not in prev for k in keys])
+        return int(ok.sum())
+
+    def is_keyframe(self, points: np.ndarray, pose: np.ndarray | None, depth: np.ndarray) -> bool:
+        return self.created(points, pose, depth) >= self.min_points
 
 
 # ----------------------------------------------------------------------------- co-visibility
@@ -491,6 +594,10 @@ class KeyframePoller:
         self.map_has_kf = False  # the current map has exported a keyframe
         self.poll_ms: list[float] = []  # whole poll: export + parse + diff + co-visibility
         self.export_ms: list[float] = []  # map_changed + save_keyframe_trajectory_tum + read + parse
+        self.settle_polls = 10  # early keyframes: pose compared again this many polls after hand-out
+        self._settle: list[tuple[int, int, np.ndarray]] = []  # (due poll, kf_id, handed-out pose)
+        self.early_diff: dict[str, list[tuple[float, float]]] = {"export": [], "settled": []}  # (cm, deg)
+        self.early_refuted = 0
 
     def buffer(self, frame: Frame, points: np.ndarray) -> None:
         self._buf[frame.index] = _Buffered(frame, points)
@@ -511,7 +618,7 @@ class KeyframePoller:
             text = ""
         return changed, parse_tum(text, str(self.export_path))
 
-    def _keyframe(self, frame_index: int, kf_id: int, pose: np.ndarray) -> Keyframe | None:
+    def _keyframe(self, frame_index: int, kf_id: int, pose: np.ndarray, early: bool = False) -> Keyframe | None:
         b = self._buf.get(kf_id)
         if b is None:
             self._log(f"frame {frame_index}: keyframe {kf_id} appeared after its frame left the buffer; skipped")
@@ -521,8 +628,49 @@ class KeyframePoller:
         self._kf_trees[kf_id] = self._kdtree(b.points)
         while len(self._kf_trees) > self.covis_max_kfs:
             self._kf_trees.popitem(last=False)
-        self.book.accept(kf_id, pose)
+        if early:
+            self.book.accept_early(kf_id, pose)
+            self._settle.append((len(self.poll_ms) + self.settle_polls, kf_id, pose.copy()))
+        else:
+            self.book.accept(kf_id, pose)
         return Keyframe(kf_id, b.frame, pose.copy(), cov, map_generation=self.book.generation)
+
+    def early(self, frame_index: int, pose: np.ndarray) -> Keyframe | None:
+        """The frame just buffered became a keyframe (:class:`KeyframeSignal`): hand it out now, at
+        ``pose`` (its tracking pose), pending the export's confirmation."""
+        return self._keyframe(frame_index, frame_index, pose, early=True)
+
+    def early_stats(self) -> dict[str, float]:
+        """Early keyframes: how many were handed out (``early_kf``), refuted, and the tracking pose vs
+        exported pose (:meth:`_early_diffs`): median / p95 / max translation [cm] and rotation [deg]."""
+        out: dict[str, float] = {"early_kf": float(len(self.early_diff["export"]) + len(self.book.pending) + self.early_refuted),
+                                 "early_kf_refuted": float(self.early_refuted)}
+        for key, d in self.early_diff.items():
+            a = np.array(d, dtype=np.float64).reshape(-1, 2)
+            for name, col in (("cm", 0), ("deg", 1)):
+                for q in (50, 95, 100):
+                    out[f"early_{key}_{name}_p{q}"] = float(np.percentile(a[:, col], q)) if len(a) else math.nan
+        return out
+
+    def early_summary(self) -> str:
+        """One log line of :meth:`early_stats`."""
+        e = self.early_stats()
+        q = lambda k, n: " / ".join(f"{e[f'early_{k}_p{p}']:.{n}f}" for p in (50, 95, 100))  # noqa: E731
+        return (f"early keyframes: {e['early_kf']:.0f} handed out at track() return, {e['early_kf_refuted']:.0f} never "
+                f"exported; tracking pose vs first export: {q('export_cm', 2)} cm, {q('export_deg', 3)} deg (p50 / p95 / max); "
+                f"vs {self.settle_polls} polls later: {q('settled_cm', 2)} cm, {q('settled_deg', 3)} deg")
+
+    def _early_diffs(self, bu: BookUpdate) -> None:
+        """Tracking pose vs exported pose of early keyframes: at confirmation and ``settle_polls``
+        polls after they were handed out (last reported pose: local BA by then)."""
+        for i, handed, exported in bu.confirmed:
+            self.early_diff["export"].append(pose_diff(handed, exported))
+        due = [e for e in self._settle if e[0] <= len(self.poll_ms)]
+        self._settle = [e for e in self._settle if e[0] > len(self.poll_ms)]
+        for _, i, handed in due:
+            if i in self.book.current and i not in self.book.pending:
+                self.early_diff["settled"].append(pose_diff(handed, self.book.current[i]))
+        self.early_refuted += len(bu.refuted)
 
     def poll(self, slam: Any, frame_index: int) -> tuple[tuple[Keyframe, ...], PoseUpdate | None]:
         t0 = time.perf_counter()
@@ -538,6 +686,9 @@ class KeyframePoller:
             self._log(f"frame {frame_index}: {bu.held} keyframes moved without map_changed (loop correction "
                       f"in progress?); held back ({self.book.held}/{self.book.hold_polls})")
         kfs = [kf for kf_id, pose in bu.new if (kf := self._keyframe(frame_index, kf_id, pose)) is not None]
+        self._early_diffs(bu)
+        if bu.refuted:
+            self._log(f"frame {frame_index}: early keyframes {bu.refuted} never exported; reported removed")
         if bu.update is not None:
             for i in bu.update.removed:
                 self._kf_trees.pop(i, None)
@@ -626,6 +777,8 @@ class OrbSlam3Tracker:
         self.vocab_info = V.validate_vocab_file(vocab, min_levels=5)  # ORB-SLAM3 crashes on bad files
         if not depth_scale > 0:
             raise ValueError(f"depth_scale must be > 0, got {depth_scale}")
+        self._depth_scale = float(depth_scale)
+        self._signal = KeyframeSignal(intrinsics) if self.cfg.keyframe_signal == "track" else None
         settings = write_settings(self.work_dir / "orbslam3_settings.yaml", intrinsics, self.cfg, fps, depth_scale)
         self._start(binding, vocab, settings, capture_stdout)
 
@@ -677,6 +830,16 @@ class OrbSlam3Tracker:
             self.trajectory.merged = {self.book.generation}
             self._log(f"frame {frame_index}: new map {self.book.generation} started (own world frame)")
 
+    def _early(self, frame: Frame, points: np.ndarray, pose: np.ndarray | None) -> tuple[Keyframe, ...]:
+        """The frame as an early keyframe, when the signal says ORB-SLAM3 just made it one."""
+        if self._signal is None:
+            return ()
+        depth = frame.depth if self._depth_scale == 1.0 else frame.depth / np.float32(self._depth_scale)
+        if not self._signal.is_keyframe(points, pose, depth) or pose is None or frame.index in self.book.emitted:
+            return ()
+        kf = self.poller.early(frame.index, pose)
+        return () if kf is None else (kf,)
+
     # -- Tracker protocol
 
     def track(self, frame: Frame) -> TrackResult:
@@ -698,6 +861,7 @@ class OrbSlam3Tracker:
         points = clean_points(self._slam.tracked_map_points()) if ok else np.zeros((0, 3))
         self._observe_map(frame.index, ok, res.state)
         self.poller.buffer(frame, points)
+        early = self._early(frame, points, pose)
         if pose is not None:
             self.trajectory.add(frame.index, float(frame.timestamp), pose, self.book.generation)
         self._n_frames += 1
@@ -708,6 +872,7 @@ class OrbSlam3Tracker:
                 new_kfs, update = self.poller.poll(self._slam, frame.index)
             if update is not None and update.kind is PoseUpdateKind.MAP_MERGE:  # earlier maps share this world frame
                 self.trajectory.merged = set(range(self.book.generation + 1))
+        new_kfs = new_kfs + early  # the export's are of earlier frames
         return TrackResult(frame.index, float(frame.timestamp), state, pose, new_keyframes=new_kfs,
                            pose_update=update, track_ms=track_ms, n_tracked_points=int(res.num_tracked_points or 0),
                            map_generation=self.book.generation)
@@ -724,7 +889,7 @@ class OrbSlam3Tracker:
                 "poll_ms_p50": float(np.percentile(pm, 50)), "poll_ms_p95": float(np.percentile(pm, 95)),
                 "poll_ms_max": float(pm.max()), "export_ms_p50": float(np.percentile(em, 50)),
                 "export_ms_p95": float(np.percentile(em, 95)), "polls": len(self.poller.poll_ms), "load_s": self.load_s,
-                "events": list(self.events)}
+                **self.poller.early_stats(), "events": list(self.events)}
 
     def final_trajectory(self) -> list[tuple[float, np.ndarray]]:
         """ORB-SLAM3's own full-trajectory export (after loop closure / BA), keyed back to the frames'
@@ -760,6 +925,8 @@ class OrbSlam3Tracker:
             if self._native is not None:
                 self._native.stop()
             self._export.unlink(missing_ok=True)
+            if self._signal is not None:
+                self._log(self.poller.early_summary())
             self._log(f"closed after {self._n_frames} frames")
             self._logf.close()
             if self._own_work:
