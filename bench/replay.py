@@ -14,12 +14,17 @@ Time model (all times in seconds of *simulated* time, 0 = release of the first f
   a camera thread loads (decodes) the frames in order, up to ``prefetch`` frames ahead, and the
   clock starts once that many are ready: a frame is handed over at its release as a camera delivers
   a decoded frame (decoding, e.g. 7-Scenes colour registration, is then off the consumer's path;
-  a frame the camera thread has not finished by its release starts when it is ready).
+  a frame the camera thread has not finished by its release starts when it is ready). With
+  ``preload_mb`` the camera thread loads ahead as many frames as fit in that many MB when that is
+  more than ``prefetch`` (all of them when the replay fits): a live camera's decoding costs the
+  SLAM system no CPU, while a camera thread decoding during the replay competes with it (7-Scenes:
+  53 ms of CPU per frame, half a core at 10 Hz).
 
 The engine knows nothing about tracking or mapping: the consumer returns a ``FrameOutcome``.
 """
 from __future__ import annotations
 
+import dataclasses
 import queue
 import threading
 import time
@@ -135,41 +140,65 @@ class SimTime:
         self.wall_anchor = self.clock.now()
 
 
-class Prefetcher:
-    """Camera thread: ``load(pos)`` for ``positions`` in order, at most ``depth`` items ahead of
-    :meth:`get`. An exception raised by ``load`` is re-raised by the :meth:`get` of that position."""
+def item_bytes(item: object) -> int:
+    """Bytes of the numpy arrays an item (a dataclass such as a Frame) holds; 0 for anything else."""
+    if not dataclasses.is_dataclass(item) or isinstance(item, type):
+        return 0
+    return sum(v.nbytes for f in dataclasses.fields(item) if isinstance(v := getattr(item, f.name, None), np.ndarray))
 
-    def __init__(self, load: Callable[[int], object], positions: list[int], depth: int) -> None:
+
+class Prefetcher:
+    """Camera thread: ``load(pos)`` for ``positions`` in order, ahead of :meth:`get` by at most
+    ``depth`` items, or by as many as fit in ``max_bytes`` (:func:`item_bytes` of the first item)
+    when that is more. An exception raised by ``load`` is re-raised by the :meth:`get` of that position."""
+
+    def __init__(self, load: Callable[[int], object], positions: list[int], depth: int, max_bytes: int = 0) -> None:
         self._load, self._positions = load, positions
-        self._q: queue.Queue[tuple[int, object, BaseException | None]] = queue.Queue(maxsize=max(1, depth))
+        self._depth, self._max_bytes = max(1, depth), max_bytes
+        self._q: queue.Queue[tuple[int, object, BaseException | None]] = queue.Queue()
+        self._room = threading.Semaphore(0)  # items the thread may load ahead beyond the first
+        self._sized = threading.Event()
+        self.ahead = self._depth  # the depth in force (set after the first item)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="replay-camera", daemon=True)
         self._thread.start()
 
+    def _size(self, item: object) -> None:
+        """The first item fixes how far ahead the thread may load."""
+        nb = item_bytes(item)
+        self.ahead = max(self._depth, self._max_bytes // nb if nb and self._max_bytes else 0)
+        for _ in range(self.ahead - 1):
+            self._room.release()
+        self._sized.set()
+
     def _run(self) -> None:
-        for pos in self._positions:
+        for k, pos in enumerate(self._positions):
+            if k:
+                while not self._room.acquire(timeout=0.1):
+                    if self._stop.is_set():
+                        return
             try:
                 item, err = self._load(pos), None
             except BaseException as e:  # handed to the consumer at this position
                 item, err = None, e
-            while not self._stop.is_set():
-                try:
-                    self._q.put((pos, item, err), timeout=0.1)
-                    break
-                except queue.Full:
-                    continue
+            self._q.put((pos, item, err))
+            if not k:
+                self._size(item)
             if self._stop.is_set() or err is not None:
+                self._sized.set()
                 return
+        self._sized.set()
 
     def wait_ready(self) -> None:
-        """Until the queue is full or every position is loaded."""
-        while self._thread.is_alive() and not self._q.full():
+        """Until ``ahead`` items (or every position) are loaded."""
+        while self._thread.is_alive() and (not self._sized.is_set() or self._q.qsize() < self.ahead):
             time.sleep(0.01)
 
     def get(self, pos: int) -> object:
         """The item of ``pos``; items of earlier positions (dropped frames) are discarded."""
         while True:
             p, item, err = self._q.get()
+            self._room.release()
             if err is not None:
                 raise err
             if p == pos:
@@ -188,7 +217,8 @@ class Replay:
     """
 
     def __init__(self, timestamps: np.ndarray, rate_hz: float = 10.0, mode: str = "lockstep",
-                 speed: float = 1.0, resample: bool = True, clock: Clock | None = None, prefetch: int = 0) -> None:
+                 speed: float = 1.0, resample: bool = True, clock: Clock | None = None, prefetch: int = 0,
+                 preload_mb: float = 0.0) -> None:
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"replay.mode must be lockstep or realtime, got '{mode}'")
         if rate_hz <= 0 or speed <= 0:
@@ -196,6 +226,7 @@ class Replay:
         self.mode = mode
         self.speed = speed
         self.prefetch = prefetch if mode == "realtime" else 0  # frames a camera thread loads ahead
+        self.preload_bytes = int(preload_mb * 1e6) if self.prefetch > 0 else 0  # or as many as fit in this
         self.plan = schedule(timestamps, rate_hz, resample)
         self.clock = clock or WallClock()
         self.sim = SimTime(self.clock, speed if mode == "realtime" else 1.0)
@@ -209,7 +240,7 @@ class Replay:
         busy_until = -np.inf
         t_sim = t_sim0
         plan = list(self.plan if plan is None else plan)
-        camera = Prefetcher(load, [p for p, _ in plan], self.prefetch) if self.prefetch > 0 else None
+        camera = Prefetcher(load, [p for p, _ in plan], self.prefetch, self.preload_bytes) if self.prefetch > 0 else None
         if camera is not None:
             camera.wait_ready()
         self.sim = SimTime(self.clock, self.sim.speed)

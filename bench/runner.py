@@ -294,7 +294,7 @@ def _plan_replay(cfg: RunConfig, resample: bool) -> _ReplayPlan:
         positions_all = positions_all[: dcfg.frames]
     ts = np.array([seq.timestamp(p) for p in positions_all])
     replay = Replay(ts, cfg.replay.rate_hz, cfg.replay.mode, cfg.replay.speed, resample=resample,
-                    prefetch=cfg.replay.prefetch)
+                    prefetch=cfg.replay.prefetch, preload_mb=cfg.replay.preload_mb)
     plan = [(positions_all[i], s) for i, s in replay.plan]
     summary = (f"sequence {seq.kind} {seq.path}: {n_total} frames, replaying {len(plan)} "
                f"({cfg.replay.mode}, {cfg.replay.rate_hz} Hz, resample={resample})")

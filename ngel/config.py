@@ -178,6 +178,10 @@ class ReplayConfig:
     mode: Literal["lockstep", "realtime"] = "lockstep"
     speed: PosFloat = 1.0  # realtime only: >1 plays faster than recorded, <1 slower
     prefetch: NonNegInt = 20  # realtime only: frames a camera thread decodes ahead of their release (0 = at release)
+    # realtime only: ... or as many as fit in this many MB when that is more (all when the replay fits), so
+    # that decoding (7-Scenes: half a core at 10 Hz) is done before the clock starts, as a live camera's
+    # costs the system nothing (bench/replay.py)
+    preload_mb: NonNegFloat = 1000.0
     blackout: list[NonNegInt] = field(default_factory=list)  # [first, end) frame indices delivered black with zero depth
     perturb: list[PerturbConfig] = field(default_factory=list)  # applied in order to every delivered frame
 

@@ -119,3 +119,16 @@ def test_recentred_cube_keeps_far_points_and_view_center_clamps():
     with pytest.raises(ValueError):
         oc.recenter([0.0, 0.0, 0.0])  # not once it holds voxels
     assert np.allclose(view_center(np.zeros((0, 3)), 1.28, 0.04), 0.0)
+
+
+def test_build_children_equals_looking_each_child_up():
+    from ngel.octree.octree import build_children, build_levels, lookup_sorted
+
+    g = torch.Generator().manual_seed(1)
+    for n in (0, 1, 3000):
+        levels = build_levels(torch.unique(torch.randint(0, 1 << 18, (n,), generator=g)), 6)
+        got = build_children(levels)
+        slots = torch.arange(8, dtype=torch.long)
+        for lv in range(6):
+            want = lookup_sorted(levels[lv + 1], (levels[lv][:, None] << 3) | slots).to(torch.int32)
+            assert got[lv].dtype == torch.int32 and torch.equal(got[lv], want)

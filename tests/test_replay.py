@@ -1,4 +1,5 @@
 import math
+import time
 
 import numpy as np
 import pytest
@@ -109,6 +110,47 @@ def test_realtime_prefetch_takes_decoding_off_the_consumers_path():
     tms, seen = run(20)
     assert not any(t.dropped for t in tms) and seen == list(range(12))
     assert all(t.start_s == pytest.approx(t.scheduled_s) for t in tms)
+
+
+def test_prefetch_loads_as_many_frames_ahead_as_fit_in_max_bytes():
+    """replay.preload_mb: with room for all frames the camera thread loads the whole replay before the
+    clock starts (no decoding during it); with room for 3 it stays at most 3 ahead; never below depth."""
+    import threading
+    from dataclasses import dataclass
+
+    from bench.replay import Prefetcher, item_bytes
+
+    @dataclass
+    class Item:
+        pos: int
+        rgb: np.ndarray
+
+    loaded, lock = [], threading.Lock()
+
+    def load(p):
+        with lock:
+            loaded.append(p)
+        return Item(p, np.zeros(1000, np.uint8))
+
+    assert item_bytes(Item(0, np.zeros(1000, np.uint8))) == 1000 and item_bytes(3) == 0
+    cam = Prefetcher(load, list(range(10)), depth=2, max_bytes=100_000)
+    cam.wait_ready()
+    assert cam.ahead == 100 and sorted(loaded) == list(range(10))
+    cam.close()
+    loaded.clear()
+    cam = Prefetcher(load, list(range(10)), depth=2, max_bytes=3000)
+    cam.wait_ready()
+    time.sleep(0.05)
+    assert cam.ahead == 3 and sorted(loaded) == [0, 1, 2]
+    assert cam.get(0).pos == 0
+    time.sleep(0.05)
+    assert sorted(loaded) == [0, 1, 2, 3]  # one consumed, one more loaded
+    assert [cam.get(p).pos for p in range(1, 10)] == list(range(1, 10))
+    cam.close()
+    cam = Prefetcher(load, [0, 1], depth=5, max_bytes=10)
+    cam.wait_ready()
+    assert cam.ahead == 5  # fewer bytes than one frame: depth frames
+    cam.close()
 
 
 def test_prefetch_hands_over_items_in_order_skips_dropped_and_reraises():

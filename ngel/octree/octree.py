@@ -58,12 +58,23 @@ def build_levels(fine_codes: torch.Tensor, depth: int) -> list[torch.Tensor]:
 
 
 def build_children(codes: list[torch.Tensor]) -> list[torch.Tensor]:
-    """Per level ``l < depth``: (N_l, 8) int32 child indices into level ``l + 1`` (-1 absent)."""
+    """Per level ``l < depth``: (N_l, 8) int32 child indices into level ``l + 1`` (-1 absent).
+
+    No search: level ``l`` is the run-length-unique parents (``code >> 3``) of the sorted level
+    ``l + 1``, so a child's parent index is the number of parent changes before it, and child ``i``
+    of level ``l + 1`` goes to slot ``code & 7`` of that parent."""
     out = []
-    slots = torch.arange(8, dtype=torch.long, device=codes[0].device)
     for l in range(len(codes) - 1):
-        child_codes = (codes[l][:, None] << 3) | slots
-        out.append(lookup_sorted(codes[l + 1], child_codes).to(torch.int32))
+        child = codes[l + 1]
+        n = child.numel()
+        table = torch.full((codes[l].numel() * 8,), -1, dtype=torch.int32, device=child.device)
+        if n:
+            par = child >> 3
+            start = torch.ones(n, dtype=torch.long, device=child.device)
+            start[1:] = (par[1:] != par[:-1]).long()
+            parent_idx = torch.cumsum(start, 0) - 1
+            table[parent_idx * 8 + (child & 7)] = torch.arange(n, dtype=torch.int32, device=child.device)
+        out.append(table.view(-1, 8))
     return out
 
 
