@@ -365,7 +365,8 @@ class ScheduleConfig:
     or an RLIMIT_NICE that allows it, the thread stays at ``+nice`` from its first background unit on).
     ``backfill``: owed (idle time serves the owed schedules) | continuous (and then extra iterations on
     the least-trained keyframe) | off (first blocks and fine-tuning only). ``finish``: stop (the map is
-    what the budget gave when the sequence ended) | drain (run the owed work at the end)."""
+    what the budget gave when the sequence ended, except that the last keyframe still gets its
+    integration iterations) | drain (run the owed work at the end)."""
 
     kind: Literal["auto", "fixed", "budgeted"] = "auto"
     integrate_iters: PosInt = 3

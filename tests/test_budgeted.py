@@ -131,6 +131,18 @@ def test_loop_finetuning_runs_as_idle_units_and_finish_stop_leaves_it_pending():
     assert m.manager.loop_closing.schedule.pending == {0: pending - 1}  # stop: left undone
 
 
+def test_finish_stop_still_integrates_the_last_keyframe_only():
+    m, clock = _mapper(finish="stop", backfill="off", first_block_max=2)
+    for i in range(3):
+        clock.t = 0.5 * i
+        m.add_keyframe(_kf(i, 0.01 * i))
+    m.work()  # one integration iteration of the newest (2): not integrated yet
+    m.finish()
+    recs = {r.kf_id: r for r in m.stats().schedule}
+    assert recs[2].iters == 2 and np.isfinite(recs[2].integrated_s)  # integrate_iters = 2: completed
+    assert recs[0].iters == 0 and recs[1].iters == 0 and np.isnan(recs[0].integrated_s)  # the rest left undone
+
+
 def test_finish_drain_runs_the_owed_schedule():
     m, clock = _mapper(finish="drain")
     for i in range(3):

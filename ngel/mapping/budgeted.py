@@ -13,7 +13,8 @@ that calls the mapper (the mapping thread) runs torch with ``schedule.threads`` 
 thread count is per thread: the caller's own, e.g. evaluation renders, is left as it is) at
 ``schedule.nice`` above its own niceness (every unit, or with ``nice_for: background`` all but insertion
 and integration), so ORB-SLAM3's threads get the CPU first. ``finish``: ``schedule.finish == "stop"`` leaves the owed work (and pending fine-tuning) undone,
-``drain`` runs it. Times are on the injected clock (the replay's simulated seconds in the harness).
+``drain`` runs it; either way the last keyframe gets its integration iterations if it has not had them
+(it has no successor to give way to, as a live mapper would go on after the last frame). Times are on the injected clock (the replay's simulated seconds in the harness).
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ from ngel.config import ConfigError, MapperConfig
 from ngel.mapping.base import MapperContext, MapperInput
 from ngel.mapping.manager import SubmapManager
 from ngel.mapping.reports import KeyframeReport, MapperStats, PoseUpdateReport, WorkReport
-from ngel.mapping.scheduler import Clock, KeyframeRecord, Scheduler, WorkKind
+from ngel.mapping.scheduler import Clock, KeyframeRecord, Scheduler, WorkKind, WorkUnit
 from ngel.types import Intrinsics, Keyframe, Mesh, PoseUpdate, RenderOutput
 
 
@@ -146,8 +147,10 @@ class BudgetedMapper:
         """Run the scheduler's next unit (one iteration); None when there is nothing to do.
         ``extra=False``: no continuous-backfill iterations (only owed work)."""
         unit = self.sched.next_unit(extra=extra)
-        if unit is None:
-            return None
+        return None if unit is None else self._run(unit)
+
+    def _run(self, unit: WorkUnit) -> WorkReport:
+        """Execute one unit and report it to the scheduler."""
         self._pin_threads(background=not unit.integrate)
         t0 = self.clock.now()
         loss = math.nan
@@ -176,6 +179,8 @@ class BudgetedMapper:
         drain = self.cfg.schedule.finish == "drain"
         while drain and self.work(extra=False) is not None:
             pass
+        while (unit := self.sched.newest_integration()) is not None:  # stop: the last keyframe is still integrated
+            self._run(unit)
         self.manager.finish(finetune=drain)
         if me in self._pinned:
             torch.set_num_threads(n)

@@ -234,6 +234,14 @@ class Scheduler:
             kind = WorkKind.FIRST if job.done < max(job.first_block, self.cfg.integrate_iters) else WorkKind.REST
         return WorkUnit(kind, job.kf_id, job.submap, integrate=job.done < self.cfg.integrate_iters)
 
+    def newest_integration(self) -> WorkUnit | None:
+        """An integration unit of the newest keyframe while it is not integrated, else None (the end
+        of the sequence: it has no successor to give way to)."""
+        job = self.kf_jobs.get(self.newest) if self.newest is not None else None
+        if job is None or job.done >= self.cfg.integrate_iters:
+            return None
+        return WorkUnit(WorkKind.FIRST, job.kf_id, job.submap, integrate=True)
+
     def unit_done(self, unit: WorkUnit, cost_s: float, iters: int | None = None) -> None:
         """``unit`` ran ``iters`` iterations (default ``unit.iters``; fine-tuning may run fewer) in
         ``cost_s`` seconds; now = its end."""
