@@ -266,6 +266,6 @@ def test_insertion_and_integration_run_at_the_base_niceness_other_units_at_plus_
             assert nice == raised, (kind, integrate)
         elif privileged or not background_seen:
             assert nice == base, (kind, integrate)
-        else:  # unprivileged: left raised after the first background unit
-            assert nice == raised and not m.can_lower_nice
+        else:  # unprivileged: left raised after the first background unit (no refusal if already at 19)
+            assert nice == raised and (raised == base or not m.can_lower_nice)
     assert seen[-1][0] == "insert" and seen[-1][2] == (raised if nice_for == "all" or not privileged else base)
