@@ -318,7 +318,8 @@ class TrainConfig:
     lr_features: NonNegFloat = 0.02
     lr_decoder: NonNegFloat = 0.005
     lambda_color: NonNegFloat = 1.0
-    final_iters: NonNegInt = 0  # extra iterations on all keyframes at the end of the sequence
+    final_iters: NonNegInt = 0  # final refinement: extra iterations on all keyframes at the end of the sequence
+    final_lr_end: Fraction = 1.0  # learning rates over the final refinement: cosine from 1x to this x (1 = constant)
     skip_weight: NonNegFloat = 1e-4  # >0: samples whose weight (no-grad pre-pass) is below this get no gradient pass
     first_iters: NonNegInt = 0  # warm-up: extra iterations after a sub-map's first keyframe
     rays_from: Literal["window", "all"] = "window"  # window: ``window``; all: every keyframe of the sub-map

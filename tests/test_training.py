@@ -95,3 +95,29 @@ def test_train_without_window_or_iterations_does_nothing():
     sm = make_submap()
     assert training.train(sm, 0).losses == () and sm.n_iters == 0
     assert training.train(sm, 3, window_ids=[]).losses == () and sm.opt is None
+
+
+def test_lr_factor_cosine_from_one_to_lr_end():
+    assert training.lr_factor(0, 5, 1.0) == training.lr_factor(4, 5, 1.0) == 1.0
+    f = [training.lr_factor(i, 5, 0.1) for i in range(5)]
+    assert f[0] == pytest.approx(1.0) and f[-1] == pytest.approx(0.1) and f[2] == pytest.approx(0.55)
+    assert all(a > b for a, b in zip(f, f[1:]))
+    assert training.lr_factor(0, 1, 0.1) == 1.0  # a single iteration keeps the configured rate
+
+
+def test_train_decays_the_learning_rates_and_restores_them(monkeypatch):
+    sm = make_submap()
+    base = [g["lr"] for g in training.optimizer(sm).param_groups]
+    seen = []
+    step = training.train_step
+
+    def spy(sm_, batch):
+        seen.append([g["lr"] for g in sm_.opt.param_groups])
+        return step(sm_, batch)
+
+    monkeypatch.setattr(training, "train_step", spy)
+    sm.train(3, lr_end=0.2)
+    assert seen[0] == pytest.approx(base) and seen[-1] == pytest.approx([0.2 * b for b in base])
+    assert [g["lr"] for g in sm.opt.param_groups] == base  # the configured rates are back
+    sm.train(2)
+    assert seen[-1] == pytest.approx(base)  # default: constant

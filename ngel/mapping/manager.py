@@ -150,9 +150,10 @@ class SubmapManager:
             return self.loop_closing.local_ba(self.submaps, self.anchors, self.kf_submap, update)
         return self.loop_closing.loop(self.submaps, self.anchors, self.kf_submap, update)
 
-    def _train_all(self, sid: int, iters: int) -> None:
-        """``iters`` iterations of sub-map ``sid`` on all its keyframes (fine-tuning, final iterations)."""
-        st = self.submaps[sid].train(iters, window_ids=self.submaps[sid].keyframe_ids)
+    def _train_all(self, sid: int, iters: int, lr_end: float = 1.0) -> None:
+        """``iters`` iterations of sub-map ``sid`` on all its keyframes (fine-tuning, final iterations;
+        learning rates decayed to ``lr_end`` x over them, :func:`ngel.mapping.training.lr_factor`)."""
+        st = self.submaps[sid].train(iters, window_ids=self.submaps[sid].keyframe_ids, lr_end=lr_end)
         self.iter_ms += st.iter_ms
 
     def _finetune(self, budget: int) -> int:
@@ -160,13 +161,14 @@ class SubmapManager:
         return self.loop_closing.finetune(budget, self._train_all, self.n_keyframes)
 
     def finish(self, finetune: bool = True) -> None:
-        """Pending fine-tuning (unless ``finetune`` is False), then ``train.final_iters``."""
+        """Pending fine-tuning (unless ``finetune`` is False), then ``train.final_iters`` (the final
+        refinement, learning rates decayed to ``train.final_lr_end`` x)."""
         while finetune and self.loop_closing.schedule.pending:
             self._finetune(10**9)
         extra = self.cfg.train.final_iters
         if extra > 0:
             for sid in range(len(self.submaps)):
-                self._train_all(sid, extra)
+                self._train_all(sid, extra, self.cfg.train.final_lr_end)
 
     # ------------------------------------------------------------------ rendering / mesh
     def _view_window(self, sid: int, c2w: np.ndarray, K: Intrinsics) -> tuple[int, int, int, int] | None:

@@ -40,9 +40,10 @@ class SubMap(SubMapState):
         """One iteration on ``batch``: :func:`ngel.mapping.training.train_step`."""
         return training.train_step(self, batch)
 
-    def train(self, iters: int, window_ids: list[int] | None = None, n_rays: int | None = None) -> TrainStats:
+    def train(self, iters: int, window_ids: list[int] | None = None, n_rays: int | None = None,
+              lr_end: float = 1.0) -> TrainStats:
         """:func:`ngel.mapping.training.train`: ``iters`` iterations on the window (default: newest + random)."""
-        return training.train(self, iters, window_ids, n_rays)
+        return training.train(self, iters, window_ids, n_rays, lr_end)
 
     def render_rays(self, origins: torch.Tensor, dirs: torch.Tensor, frame: str = "world", near: float = 0.01,
                     far: float | None = None, chunk: int = 4096) -> RayRender:

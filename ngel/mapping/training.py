@@ -4,6 +4,7 @@ Functions of a :class:`~ngel.mapping.state.SubMapState`, whose ``opt`` holds the
 (features and decoders, built by the first step; octree growth extends its state)."""
 from __future__ import annotations
 
+import math
 import time
 
 import torch
@@ -127,21 +128,36 @@ def sample_rays(sm: SubMapState, window_ids: list[int], n_rays: int) -> RayBatch
     return sm.keyframes.sample_rays(window_ids, n_rays, sm.gen, sm.train_cfg.error_rays)
 
 
-def train(sm: SubMapState, iters: int, window_ids: list[int] | None = None, n_rays: int | None = None) -> TrainStats:
+def lr_factor(i: int, iters: int, lr_end: float) -> float:
+    """Learning-rate multiplier of iteration ``i`` of ``iters``: cosine from 1 (first) to ``lr_end`` (last)."""
+    if lr_end == 1.0 or iters <= 1:
+        return 1.0
+    return lr_end + (1.0 - lr_end) * 0.5 * (1.0 + math.cos(math.pi * i / (iters - 1)))
+
+
+def train(sm: SubMapState, iters: int, window_ids: list[int] | None = None, n_rays: int | None = None,
+          lr_end: float = 1.0) -> TrainStats:
     """``iters`` iterations on ``n_rays`` (default TrainConfig.rays_per_iter) rays per iteration
-    from the window (default :func:`default_window`)."""
+    from the window (default :func:`default_window`). ``lr_end`` < 1: every learning rate follows
+    :func:`lr_factor` over these iterations (the rates of ``TrainConfig`` are restored afterwards)."""
     window = list(window_ids) if window_ids is not None else default_window(sm)
     n_rays = n_rays or sm.train_cfg.rays_per_iter
     losses, ms, spr, gspr = [], [], [], []
     if not window or iters <= 0:
         return TrainStats(window=tuple(window))
-    for _ in range(iters):
+    groups = optimizer(sm).param_groups
+    base = [g["lr"] for g in groups]
+    for i in range(iters):
         t0 = time.perf_counter()
+        for g, lr in zip(groups, base):
+            g["lr"] = lr * lr_factor(i, iters, lr_end)
         st = train_step(sm, sample_rays(sm, window, n_rays))
         ms.append((time.perf_counter() - t0) * 1e3)
         losses.append(st.loss)
         spr.append(st.samples_per_ray)
         gspr.append(st.grad_samples_per_ray)
+    for g, lr in zip(groups, base):
+        g["lr"] = lr
     sm.loss_log += losses
     sm.samples_per_ray_log += spr
     return TrainStats(tuple(losses), tuple(ms), tuple(spr), tuple(gspr), tuple(window))
