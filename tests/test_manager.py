@@ -215,3 +215,18 @@ def test_submap_cube_holds_what_its_anchor_sees_beyond_half_the_bound():
     assert c[2] > 0 and abs(c[2]) <= 0.25 * sm.octree.side + 1e-6  # the cube still reaches 3.2 m behind the camera
     out = m.render(_pose(0.0), K)
     assert (out.submap_index == 0).mean() > 0.9
+
+
+def test_finish_runs_the_final_refinement_on_all_keyframes_with_its_lr_decay(monkeypatch):
+    cfg = _cfg()
+    cfg.train.final_iters, cfg.train.final_lr_end = 3, 0.25
+    m = SubmapManager(cfg)
+    for i in range(3):
+        m.add_keyframe(Keyframe(i, _frame(i, _pose(0.01 * i)), _pose(0.01 * i)))
+    calls = []
+    train = type(m.submaps[0]).train
+    monkeypatch.setattr(type(m.submaps[0]), "train", lambda sm, iters, window_ids=None, n_rays=None, lr_end=1.0:
+                        calls.append((iters, tuple(window_ids), lr_end)) or train(sm, iters, window_ids, n_rays, lr_end))
+    n = m.stats().mapping_iters
+    m.finish()
+    assert calls == [(3, (0, 1, 2), 0.25)] and m.stats().mapping_iters == n + 3
