@@ -7,7 +7,8 @@
 #           a placeholder that nobody has measured yet (set it from a real run: threshold = measured -/+ margin).
 # Thresholds below were set from `bench regress` runs on 2026-12-13 (2-core CPU, torch 2 threads,
 # lock-step, seed 0): quality thresholds = measured -/+ margin (2 dB PSNR; ~1.5x depth error). The cases
-# keep the keyframe rate they were measured with (tracker.keyframes.policy: rate; the run default is motion).
+# keep the keyframe rate they were measured with (tracker.keyframes.policy: rate; the run default is motion)
+# and no final refinement (mapper.train.final_iters: 0; the run default is 500).
 cases:
   # Harness only (loader, replay, GT tracker, logs, trajectory evaluation); no mapper.
   - name: tiny-gt-none
@@ -24,7 +25,7 @@ cases:
       scene: synthetic/tiny
       tracker: gt
       mapper: octree
-      set: {tracker.keyframes.policy: rate, tracker.keyframe_every: 5, mapper.train.iters_per_keyframe: 10, mapper.train.rays_per_iter: 1000,
+      set: {tracker.keyframes.policy: rate, tracker.keyframe_every: 5, mapper.train.iters_per_keyframe: 10, mapper.train.final_iters: 0, mapper.train.rays_per_iter: 1000,
             eval.n_random: 10, eval.every: 5, threads: 2}
     checks:
       - {metric: psnr, min: 19.32, measured: 21.32, margin: 2.0}
@@ -38,7 +39,7 @@ cases:
       tracker: drift
       mapper: ngel
       set: {tracker.keyframes.policy: rate, tracker.keyframe_every: 5, tracker.drift.correct_at: 30, tracker.drift.trans_per_m: 0.05,
-            mapper.train.iters_per_keyframe: 10, mapper.train.rays_per_iter: 1000, mapper.submaps.ft_iters_per_step: 30,
+            mapper.train.iters_per_keyframe: 10, mapper.train.final_iters: 0, mapper.train.rays_per_iter: 1000, mapper.submaps.ft_iters_per_step: 30,
             eval.n_random: 10, eval.every: 5, threads: 2}
     checks:
       - {metric: psnr, min: 19.91, measured: 21.91, margin: 2.0}
@@ -53,7 +54,7 @@ cases:
       frames: 50
       tracker: gt
       mapper: octree
-      set: {tracker.keyframes.policy: rate, tracker.keyframe_every: 4, mapper.train.iters_per_keyframe: 10, mapper.train.rays_per_iter: 1000,
+      set: {tracker.keyframes.policy: rate, tracker.keyframe_every: 4, mapper.train.iters_per_keyframe: 10, mapper.train.final_iters: 0, mapper.train.rays_per_iter: 1000,
             eval.n_random: 3, eval.every: 8, threads: 2}
     checks:
       - {metric: psnr, min: 16.95, measured: 18.95, margin: 2.0}

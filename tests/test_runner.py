@@ -103,7 +103,8 @@ def test_lockstep_rerun_is_bitwise_identical(synth_seq, tmp_path):
 MAP_ARGS = ["--tracker", "gt", "--mapper", "ngel", "--set", "tracker.keyframe_every=2",
             "--set", "mapper.train.iters_per_keyframe=3", "--set", "mapper.train.rays_per_iter=256",
             "--set", "mapper.octree.voxel_size=0.08", "--set", "eval.n_random=3", "--set", "eval.every=6",
-            "--set", "eval.lpips=false", "--set", "checkpoint_every=1", "--set", "threads=1", "--quiet"]
+            "--set", "eval.lpips=false", "--set", "checkpoint_every=1", "--set", "threads=1",
+            "--set", "mapper.train.final_iters=0", "--quiet"]  # no final refinement (test_manager's): the suite's time
 
 
 @pytest.mark.slow
@@ -145,6 +146,7 @@ def test_realtime_run_with_the_time_budgeted_mapper_records_its_schedule(synth_s
             "mapper.train.iters_per_keyframe": 3, "mapper.train.rays_per_iter": 128, "mapper.octree.voxel_size": 0.08,
             "mapper.schedule.integrate_iters": 2, "mapper.schedule.rays_per_iter": 0,  # 0: train.rays_per_iter
             "mapper.schedule.finish": "drain",  # the owed work runs at the end: the counts below do not depend on load
+            "mapper.train.final_iters": 0,  # the final refinement is not the schedule's: the counts below are
             "eval.n_random": 1, "eval.every": 0, "threads": 1}
     m = run(_cfg(synth_seq, **over), tmp_path / "r", quiet=True).metrics
     d = tmp_path / "r"

@@ -11,3 +11,5 @@ inherit_from: synthetic.yaml
 name: synthetic/apartment
 dataset:
   path: datasets/data/synthetic/apartment
+mapper:
+  train: {final_iters: 0}  # no final refinement, as its README tables were measured (run default: 500)
