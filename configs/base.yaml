@@ -8,8 +8,8 @@ tracker:
   keyframe_every: 10
 mapper:
   kind: octree
-  # final refinement after the last frame: 500 iterations on all keyframes of each sub-map, learning
+  # final refinement after the last frame: 300 iterations on all keyframes of each sub-map, learning
   # rates decayed (cosine) to 0.1x (README "Map quality: the final refinement"); the online map is the
   # same run with mapper.train.final_iters=0
-  train: {final_iters: 500, final_lr_end: 0.1}
+  train: {final_iters: 300, final_lr_end: 0.1}
 eval: {n_random: 100, every: 5, seed: 0, mesh_samples: 200000, lpips: true}

@@ -8,7 +8,7 @@
 # Thresholds below were set from `bench regress` runs on 2026-12-13 (2-core CPU, torch 2 threads,
 # lock-step, seed 0): quality thresholds = measured -/+ margin (2 dB PSNR; ~1.5x depth error). The cases
 # keep the keyframe rate they were measured with (tracker.keyframes.policy: rate; the run default is motion)
-# and no final refinement (mapper.train.final_iters: 0; the run default is 500).
+# and no final refinement (mapper.train.final_iters: 0; the run default is 300).
 cases:
   # Harness only (loader, replay, GT tracker, logs, trajectory evaluation); no mapper.
   - name: tiny-gt-none

@@ -12,4 +12,4 @@ name: synthetic/apartment
 dataset:
   path: datasets/data/synthetic/apartment
 mapper:
-  train: {final_iters: 0}  # no final refinement, as its README tables were measured (run default: 500)
+  train: {final_iters: 0}  # no final refinement, as its README tables were measured (run default: 300)

@@ -17,5 +17,5 @@ mapper:
   # fine-tuning runs between new keyframes (lower priority); 30 iterations of idle time per keyframe
   # lets stage 2 finish within the 5 keyframes after the loop at frame 100
   submaps: {ft_iters_per_step: 30}
-  train: {final_iters: 0}  # no final refinement, as its README tables were measured (run default: 500)
+  train: {final_iters: 0}  # no final refinement, as its README tables were measured (run default: 300)
 eval: {n_random: 0, every: 10}

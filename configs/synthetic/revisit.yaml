@@ -12,5 +12,5 @@ tracker:
 mapper:
   kind: ngel
   submaps: {new_every: 3}  # no-lms ablation: a new sub-map every 3 keyframes
-  train: {final_iters: 0}  # no final refinement, as its README tables were measured (run default: 500)
+  train: {final_iters: 0}  # no final refinement, as its README tables were measured (run default: 300)
 eval: {n_random: 0, every: 0}  # memory only: no evaluation renders
