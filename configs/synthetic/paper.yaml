@@ -7,4 +7,4 @@ name: synthetic/paper
 mapper:
   octree: {feature_dim: 20}
   decoder: {occ_channels: 2, color_blocks: 3}
-  train: {first_iters: 10000}
+  train: {first_iters: 10000, final_iters: 0}  # no final refinement (not in the paper; the run default has 300)
