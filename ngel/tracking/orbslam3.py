@@ -196,18 +196,18 @@ def parse_tum(text: str, source: str = "<export>") -> list[tuple[float, np.ndarr
     return out
 
 
+def pose_diff(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(translation [cm], rotation [deg]) between two camera-to-world poses."""
+    return float(np.linalg.norm(a[:3, 3] - b[:3, 3]) * 100.0), se3.rotation_angle_deg(a[:3, :3].T @ b[:3, :3])
+
+
 def pose_shift_summary(before: dict[int, np.ndarray], after: dict[int, np.ndarray], top: int = 5) -> str:
     """One line: how far the keyframes in both dicts moved (camera-to-world; translation [cm],
     rotation [deg]): median and max, and the ``top`` most moved keyframe ids (frame indices)."""
     ids = sorted(set(before) & set(after))
     if not ids:
         return "no previously reported keyframe in the update"
-    dt = np.array([np.linalg.norm(after[i][:3, 3] - before[i][:3, 3]) for i in ids]) * 100.0
-    dr = []
-    for i in ids:
-        R = before[i][:3, :3].T @ after[i][:3, :3]
-        dr.append(math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))))
-    dr_deg = np.array(dr)
+    dt, dr_deg = np.array([pose_diff(before[i], after[i]) for i in ids]).T
     order = np.argsort(-dt)[:top]
     most = ", ".join(f"{ids[k]} ({dt[k]:.1f} cm, {dr_deg[k]:.2f} deg)" for k in order)
     return (f"keyframes {ids[0]}..{ids[-1]} moved: translation median {np.median(dt):.2f} cm, max {dt.max():.2f} cm; "
@@ -215,10 +215,7 @@ def pose_shift_summary(before: dict[int, np.ndarray], after: dict[int, np.ndarra
 
 
 def pose_moved(a: np.ndarray, b: np.ndarray, eps_m: float, eps_deg: float) -> bool:
-    dt = float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
-    c = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1.0) / 2.0
-    ang = math.degrees(math.acos(max(-1.0, min(1.0, c))))
-    return dt > eps_m or ang > eps_deg
+    return float(np.linalg.norm(a[:3, 3] - b[:3, 3])) > eps_m or se3.rotation_angle_deg(a[:3, :3].T @ b[:3, :3]) > eps_deg
 
 
 @dataclass
@@ -349,12 +346,6 @@ class KeyframeBook:
 
 # ----------------------------------------------------------------------------- early keyframes
 
-def pose_diff(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """(translation [cm], rotation [deg]) between two camera-to-world poses."""
-    c = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1.0) / 2.0
-    return float(np.linalg.norm(a[:3, 3] - b[:3, 3]) * 100.0), math.degrees(math.acos(max(-1.0, min(1.0, c))))
-
-
 def distort(intr: Intrinsics, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """OpenCV radial-tangential distortion (k1, k2, p1, p2[, k3]) of normalised coordinates."""
     d = list(intr.distortion) + [0.0] * max(0, 5 - len(intr.distortion))
@@ -380,12 +371,13 @@ class KeyframeSignal:
         self._prev: set[bytes] = set()
 
     def created(self, points: np.ndarray, pose: np.ndarray | None, depth: np.ndarray) -> int:
-        keys = [p.tobytes() for p in np.asarray(points, dtype=np.float64).reshape(-1, 3)]
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        keys = [p.tobytes() for p in pts]
         prev, self._prev = self._prev, set(keys)
         if pose is None or not keys:
             return 0
         K = self.intr
-        pc = (np.asarray(points, dtype=np.float64) - pose[:3, 3]) @ pose[:3, :3]  # world -> camera
+        pc = (pts - pose[:3, 3]) @ pose[:3, :3]  # world -> camera
         z = pc[:, 2]
         front = z > 1e-6
         zs = np.where(front, z, 1.0)
