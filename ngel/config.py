@@ -326,6 +326,9 @@ class TrainConfig:
     error_rays: Fraction = 0.0  # share of each iteration's rays drawn by recent tile error (ngel/mapping/error_tiles.py); 0 = uniform
     exposure: Literal["none", "affine"] = "none"  # affine: per-keyframe colour gain + bias learned with the map
     lr_exposure: NonNegFloat = 0.01
+    final_from: Literal["keyframes", "frames"] = "keyframes"  # frames: the final refinement also draws from every tracked frame (ngel/mapping/frame_store.py)
+    frame_pixels: PosInt = 20000  # final_from=frames: valid pixels kept per tracked non-keyframe frame
+    frame_max: PosInt = 256  # final_from=frames: frames kept in all (a uniform sample; <= frame_max * frame_pixels * 19 B)
 
 
 @dataclass

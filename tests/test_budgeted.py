@@ -269,3 +269,21 @@ def test_insertion_and_integration_run_at_the_base_niceness_other_units_at_plus_
         else:  # unprivileged: left raised after the first background unit (no refusal if already at 19)
             assert nice == raised and (raised == base or not m.can_lower_nice)
     assert seen[-1][0] == "insert" and seen[-1][2] == (raised if nice_for == "all" or not privileged else base)
+
+
+def test_frames_reach_the_managers_frame_store_in_real_time_replay():
+    from ngel.mapping.base import MapperInput
+    m, _ = _mapper()
+    assert m.inputs is MapperInput.KEYFRAMES and m.manager.frames is None
+    clock = FakeClock()
+    cfg = _cfg()
+    cfg.train.final_from, cfg.train.final_iters, cfg.train.frame_pixels = "frames", 2, 50
+    b = with_schedule(SubmapManager(cfg), cfg, MapperContext(clock=clock))
+    assert isinstance(b, BudgetedMapper) and b.inputs is MapperInput.FRAMES
+    for i in range(3):
+        kf = _kf(i, 0.01 * i)
+        b.add_frame(kf.frame, kf.pose)
+        if i == 0:
+            b.add_keyframe(kf)
+    b.finish()
+    assert b.manager.frames is not None and [f.index for f in b.manager.frames.frames] == [1, 2]

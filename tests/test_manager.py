@@ -230,3 +230,90 @@ def test_finish_runs_the_final_refinement_on_all_keyframes_with_its_lr_decay(mon
     n = m.stats().mapping_iters
     m.finish()
     assert calls == [(3, (0, 1, 2), 0.25)] and m.stats().mapping_iters == n + 3
+
+
+def _feed(m, n=6, kf_every=3, frames=True):
+    """Steps as the facade makes them: each frame (``add_frame`` when ``frames``), then, every
+    ``kf_every``-th, the same frame as a keyframe. Non-keyframe frames have depth 1.6 m."""
+    for i in range(n):
+        p = _pose(0.01 * i)
+        f = _frame(i, p)
+        if i % kf_every:
+            f = Frame(i, f.timestamp, f.rgb, np.full((24, 32), 1.6, np.float32), K, p)
+        if frames:
+            m.add_frame(f, p)
+        if i % kf_every == 0:
+            m.add_keyframe(Keyframe(i, f, p))
+
+
+def _frames_cfg(**train):
+    cfg = _cfg()
+    cfg.train.final_iters = 4
+    cfg.train.final_from = "frames"
+    cfg.train.frame_pixels = 100
+    for k, v in train.items():
+        setattr(cfg.train, k, v)
+    return cfg
+
+
+def test_frame_store_is_off_by_default_and_keeps_only_non_keyframes_when_on():
+    from ngel.mapping.base import MapperInput
+    off = SubmapManager(_cfg())
+    assert off.inputs is MapperInput.KEYFRAMES and off.frames is None
+    m = SubmapManager(_frames_cfg())
+    assert m.inputs is MapperInput.FRAMES
+    _feed(m, n=7)
+    m.finish()  # commits the last frame (6: a keyframe, not stored)
+    assert m.frames is not None
+    assert sorted(f.index for f in m.frames.frames) == [1, 2, 4, 5]
+    assert [f.ref for f in m.frames.frames] == [0, 0, 3, 3]  # the newest keyframe before each
+    assert all(f.depth.numel() == 100 for f in m.frames.frames)
+    assert m.memory_bytes() == sum(sm.memory_bytes() for sm in m.submaps)  # the store is not map memory
+
+
+def test_frame_store_on_leaves_the_online_training_identical_and_without_frames_the_refinement():
+    a, b = SubmapManager(_frames_cfg(final_from="keyframes")), SubmapManager(_frames_cfg())
+    _feed(a, frames=False)
+    _feed(b)
+    sa, sb = a.submaps[0], b.submaps[0]
+    assert sa.loss_log == sb.loss_log  # the store draws from its own random streams
+    c = SubmapManager(_frames_cfg())
+    _feed(c, frames=False)  # on, but no frame arrived: the refinement is the keyframes-only one
+    a.finish()
+    c.finish()
+    assert a.submaps[0].loss_log == c.submaps[0].loss_log
+    b.finish()
+    assert sb.loss_log[:-4] == sa.loss_log[:-4] and sb.loss_log[-4:] != sa.loss_log[-4:]
+
+
+def test_final_refinement_draws_from_the_stored_frames(monkeypatch):
+    m = SubmapManager(_frames_cfg())
+    _feed(m)
+    assert m.frames is not None
+    batches = []
+    sample = type(m.frames).sample
+    monkeypatch.setattr(type(m.frames), "sample", lambda fs, *a: batches.append(sample(fs, *a)) or batches[-1])
+    n = m.stats().mapping_iters
+    m.finish()
+    assert len(batches) == 4 and m.stats().mapping_iters == n + 4
+    depth = torch.cat([bt.depth for bt in batches])
+    share = float((depth == np.float32(1.6)).float().mean())  # 4 stored frames of 6 views, equal valid pixels
+    assert 0.55 < share < 0.8
+
+
+def test_stored_frame_moves_with_its_reference_keyframe():
+    m = SubmapManager(_frames_cfg())
+    _feed(m, n=5)  # keyframes 0, 3; frames 1, 2 refer to 0; frame 4 is pending
+    m.finish(finetune=False)
+    assert m.frames is not None
+    f4 = next(f for f in m.frames.frames if f.index == 4)
+    sm = m.submaps[0]
+    world = lambda f: sm.pose @ m.frames.pose_in_submap(sm.keyframes, f)  # noqa: E731
+    np.testing.assert_allclose(world(f4), _pose(0.04), atol=1e-12)  # GT-like: exact at the tracked pose
+    moved = _pose(0.2, 0.1)
+    m.update_poses(PoseUpdate(PoseUpdateKind.LOCAL_BA, 5, {3: moved}))
+    np.testing.assert_allclose(world(f4), moved @ se3.inv(_pose(0.03)) @ _pose(0.04), atol=1e-12)
+    f1 = next(f for f in m.frames.frames if f.index == 1)
+    np.testing.assert_allclose(world(f1), _pose(0.01), atol=1e-12)  # keyframe 0 did not move
+    m.update_poses(PoseUpdate(PoseUpdateKind.LOCAL_BA, 6, {}, removed=(3,)))
+    assert sorted(f.index for f in m.frames.frames) == [1, 2]  # its reference keyframe is gone

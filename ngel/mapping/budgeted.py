@@ -29,9 +29,9 @@ import numpy as np
 from ngel.config import ConfigError, MapperConfig
 from ngel.mapping.base import MapperContext, MapperInput
 from ngel.mapping.manager import SubmapManager
-from ngel.mapping.reports import KeyframeReport, MapperStats, PoseUpdateReport, WorkReport
+from ngel.mapping.reports import FrameReport, KeyframeReport, MapperStats, PoseUpdateReport, WorkReport
 from ngel.mapping.scheduler import Clock, KeyframeRecord, Scheduler, WorkKind, WorkUnit
-from ngel.types import Intrinsics, Keyframe, Mesh, PoseUpdate, RenderOutput
+from ngel.types import Frame, Intrinsics, Keyframe, Mesh, PoseUpdate, RenderOutput
 
 
 @dataclass(frozen=True)
@@ -64,10 +64,9 @@ def _warm_up() -> None:
 class BudgetedMapper:
     """See the module docstring; the Mapper protocol plus ``has_work`` / ``work`` (``BackgroundWork``)."""
 
-    inputs = MapperInput.KEYFRAMES
-
     def __init__(self, manager: SubmapManager, cfg: MapperConfig, clock: Clock, seed: int = 0) -> None:
         self.manager, self.cfg, self.clock = manager, cfg, clock
+        self.inputs: MapperInput = manager.inputs  # FRAMES with train.final_from = frames (the manager's frame store)
         self.sched = Scheduler(cfg.schedule, cfg.train.iters_per_keyframe, clock)
         self._rng = np.random.default_rng(seed)
         self.rays = cfg.schedule.rays_per_iter or cfg.train.rays_per_iter  # per iteration of every unit
@@ -119,6 +118,10 @@ class BudgetedMapper:
             self.sched.keyframe_arrived(kf.kf_id, rep.submap, t0, self.cfg.train.first_iters if rep.new_submap else 0)
             self.own_losses[kf.kf_id] = []
         return dataclasses.replace(rep, scheduled=rep.submap is not None)
+
+    def add_frame(self, frame: Frame, pose: np.ndarray) -> FrameReport:
+        """The manager's frame store (a copy of a pixel subset; no training)."""
+        return self.manager.add_frame(frame, pose)
 
     def update_poses(self, update: PoseUpdate) -> PoseUpdateReport:
         self._pin_threads(background=False)

@@ -149,14 +149,14 @@ class KeyframeStore:
         local = pick - offs[which]
         if ew.numel():
             which, local = torch.cat([which, ew]), torch.cat([local, el])
-        return self._rays_at(window_ids, kfs, which, local)
+        return self.rays_at(window_ids, kfs, which, local)
 
     def record_errors(self, batch: RayBatch, err: torch.Tensor) -> None:
         """Per-ray training errors ``err`` (M,) of ``batch`` into its keyframes' tile errors."""
         if batch.kf is not None and batch.pix is not None:
             self.errors.record(batch.kf.cpu(), batch.pix.cpu(), err.cpu())
 
-    def _rays_at(self, window_ids: list[int], kfs: list[StoredKeyframe], which: torch.Tensor, local: torch.Tensor) -> RayBatch:
+    def rays_at(self, window_ids: list[int], kfs: list[StoredKeyframe], which: torch.Tensor, local: torch.Tensor) -> RayBatch:
         """The rays of valid-local pixels ``local`` of keyframes ``kfs[which]`` (sub-map frame)."""
         n_rays = int(which.numel())
         dev = self.device

@@ -11,6 +11,11 @@ fine-tuning iterations run; the rest waits for later keyframes or ``finish``. Re
 sub-maps whose occupied region is in the view (:mod:`ngel.mapping.views`); the mesh merges the
 sub-maps' meshes (:func:`ngel.mesh.merge_submap_meshes`).
 
+With ``train.final_from: frames`` the manager asks for every tracked frame (``MapperInput.FRAMES``) and keeps a
+pixel subset of each non-keyframe frame (:mod:`ngel.mapping.frame_store`) for the final refinement; a frame is
+committed when the next one arrives (or at ``finish``), after its own step's keyframes, so a frame that became a
+keyframe is not stored twice.
+
 Behaviour switches (``MapperConfig.variant``; the harness's ablations set them before building):
 ``selection`` covis | every_n | single, ``adjust``, ``finetune``, ``fusion`` uncertainty | nearest_anchor | observation_weight.
 """
@@ -23,14 +28,16 @@ import numpy as np
 from ngel.config import ConfigError, MapperConfig
 from ngel.mapping import local_map_selection as lms
 from ngel.mapping.base import MapperContext, MapperInput
+from ngel.mapping.frame_store import FrameStore
 from ngel.mapping.keyframes import frame_points
 from ngel.mapping.loop_closing import LoopClosing
-from ngel.mapping.reports import KeyframeReport, MapperStats, PoseUpdateReport
+from ngel.mapping.reports import FrameReport, KeyframeReport, MapperStats, PoseUpdateReport
 from ngel.mapping.submap import SubMap
 from ngel.mapping.views import BoxCache, render_fused, submap_window
 from ngel.mesh import merge_submap_meshes
 from ngel.octree.octree import view_center
-from ngel.types import Intrinsics, Keyframe, Mesh, PoseUpdate, PoseUpdateKind, RenderOutput
+from ngel.geometry import se3
+from ngel.types import Frame, Intrinsics, Keyframe, Mesh, PoseUpdate, PoseUpdateKind, RenderOutput
 
 
 class MapMemoryError(MemoryError):
@@ -42,8 +49,6 @@ FUSIONS = ("uncertainty", "nearest_anchor", "observation_weight")
 
 
 class SubmapManager:
-    inputs = MapperInput.KEYFRAMES
-
     def __init__(self, cfg: MapperConfig, ctx: MapperContext | None = None) -> None:
         ctx = ctx or MapperContext()
         v = cfg.variant
@@ -65,6 +70,14 @@ class SubmapManager:
         self.loop_closing = LoopClosing(cfg.submaps, v, ctx.loop_hook, owner=self)
         self.boxes = BoxCache()
         self.memory_cap_bytes = ctx.memory_cap_bytes  # 0 = no cap
+        tc = cfg.train
+        self.frames: FrameStore | None = None  # tracked non-keyframe frames (train.final_from = frames)
+        self.inputs = MapperInput.KEYFRAMES
+        if tc.final_from == "frames":
+            self.frames = FrameStore(tc.frame_pixels, tc.frame_max, ctx.seed, ctx.device)
+            self.inputs = MapperInput.FRAMES
+        self._pending: tuple[Frame, np.ndarray] | None = None  # the latest tracked frame, not yet committed
+        self._kf_frames: set[int] = set()  # frame indices that became keyframes
 
     @property
     def loop_log(self) -> list[PoseUpdateReport]:
@@ -126,6 +139,8 @@ class SubmapManager:
         self._check_memory(kf.kf_id)
         self.kf_submap[kf.kf_id] = sid
         self.n_keyframes += 1
+        if self.frames is not None:
+            self._kf_frames.add(kf.frame.index)
         return KeyframeReport(submap=sid, new_submap=created)
 
     def add_keyframe(self, kf: Keyframe) -> KeyframeReport:
@@ -141,11 +156,37 @@ class SubmapManager:
         return KeyframeReport(st.losses, st.iter_ms, submap=ins.submap, new_submap=ins.new_submap, ft_iters=ft,
                               insert_ms=insert_ms)
 
+    def add_frame(self, frame: Frame, pose: np.ndarray) -> FrameReport:
+        """A tracked frame at camera-to-world ``pose`` (world frame, metres; ``train.final_from: frames``
+        only): the previous frame is committed to the frame store and this one waits for its step's
+        keyframes (see the module docstring). ``integrated``: whether the previous frame was stored."""
+        if self.frames is None:
+            return FrameReport(skipped="train.final_from is not frames")
+        stored = self._commit_frame()
+        self._pending = (frame, np.asarray(pose, dtype=np.float64).copy())
+        return FrameReport(integrated=stored)
+
+    def _commit_frame(self) -> bool:
+        """Store the pending frame relative to the newest keyframe (its reference), unless it became a
+        keyframe or no keyframe exists yet. Returns whether it was stored."""
+        pending, self._pending = self._pending, None
+        if pending is None or self.frames is None or not self.kf_submap:
+            return False
+        frame, pose = pending
+        if frame.index in self._kf_frames:
+            return False
+        ref = next(reversed(self.kf_submap))
+        sid = self.kf_submap[ref]
+        rel = se3.inv(self.submaps[sid].keyframe_pose(ref)) @ pose
+        return self.frames.add(frame, sid, ref, rel)
+
     def update_poses(self, update: PoseUpdate) -> PoseUpdateReport:
         for kid in update.removed:
             sid = self.kf_submap.pop(kid, None)
             if sid is not None and kid != self.anchors[sid]:
                 self.submaps[sid].remove_keyframe(kid)
+                if self.frames is not None:
+                    self.frames.forget_keyframe(kid)
         if update.kind is PoseUpdateKind.LOCAL_BA:
             return self.loop_closing.local_ba(self.submaps, self.anchors, self.kf_submap, update)
         return self.loop_closing.loop(self.submaps, self.anchors, self.kf_submap, update)
@@ -162,13 +203,22 @@ class SubmapManager:
 
     def finish(self, finetune: bool = True) -> None:
         """Pending fine-tuning (unless ``finetune`` is False), then ``train.final_iters`` (the final
-        refinement, learning rates decayed to ``train.final_lr_end`` x)."""
+        refinement, learning rates decayed to ``train.final_lr_end`` x; with ``train.final_from: frames``
+        on the sub-map's keyframes and stored frames, :meth:`FrameStore.sample`)."""
         while finetune and self.loop_closing.schedule.pending:
             self._finetune(10**9)
+        self._commit_frame()
         extra = self.cfg.train.final_iters
-        if extra > 0:
-            for sid in range(len(self.submaps)):
+        if extra <= 0:
+            return
+        for sid, sm in enumerate(self.submaps):
+            if self.frames is None:
                 self._train_all(sid, extra, self.cfg.train.final_lr_end)
+                continue
+            fs, ids = self.frames, sm.keyframe_ids
+            st = sm.train(extra, window_ids=ids, lr_end=self.cfg.train.final_lr_end,
+                          rays=lambda n, sid=sid, sm=sm: fs.sample(sid, sm.keyframes, ids, n, sm.gen))
+            self.iter_ms += st.iter_ms
 
     # ------------------------------------------------------------------ rendering / mesh
     def _view_window(self, sid: int, c2w: np.ndarray, K: Intrinsics) -> tuple[int, int, int, int] | None:

@@ -12,6 +12,8 @@ Frames as in :mod:`ngel.mapping.state`: world-frame inputs (``render``, ``render
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import torch
 
@@ -41,9 +43,10 @@ class SubMap(SubMapState):
         return training.train_step(self, batch)
 
     def train(self, iters: int, window_ids: list[int] | None = None, n_rays: int | None = None,
-              lr_end: float = 1.0) -> TrainStats:
-        """:func:`ngel.mapping.training.train`: ``iters`` iterations on the window (default: newest + random)."""
-        return training.train(self, iters, window_ids, n_rays, lr_end)
+              lr_end: float = 1.0, rays: Callable[[int], RayBatch] | None = None) -> TrainStats:
+        """:func:`ngel.mapping.training.train`: ``iters`` iterations on the window (default: newest +
+        random) or on the rays ``rays(n)`` draws."""
+        return training.train(self, iters, window_ids, n_rays, lr_end, rays)
 
     def render_rays(self, origins: torch.Tensor, dirs: torch.Tensor, frame: str = "world", near: float = 0.01,
                     far: float | None = None, chunk: int = 4096) -> RayRender:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Callable
 
 import torch
 
@@ -136,10 +137,12 @@ def lr_factor(i: int, iters: int, lr_end: float) -> float:
 
 
 def train(sm: SubMapState, iters: int, window_ids: list[int] | None = None, n_rays: int | None = None,
-          lr_end: float = 1.0) -> TrainStats:
+          lr_end: float = 1.0, rays: Callable[[int], RayBatch] | None = None) -> TrainStats:
     """``iters`` iterations on ``n_rays`` (default TrainConfig.rays_per_iter) rays per iteration
-    from the window (default :func:`default_window`). ``lr_end`` < 1: every learning rate follows
-    :func:`lr_factor` over these iterations (the rates of ``TrainConfig`` are restored afterwards)."""
+    from the window (default :func:`default_window`), or from ``rays(n_rays)`` when given (e.g. the
+    frame store's drawing, :mod:`ngel.mapping.frame_store`; ``window_ids`` is then only reported).
+    ``lr_end`` < 1: every learning rate follows :func:`lr_factor` over these iterations (the rates of
+    ``TrainConfig`` are restored afterwards)."""
     window = list(window_ids) if window_ids is not None else default_window(sm)
     n_rays = n_rays or sm.train_cfg.rays_per_iter
     losses, ms, spr, gspr = [], [], [], []
@@ -151,7 +154,7 @@ def train(sm: SubMapState, iters: int, window_ids: list[int] | None = None, n_ra
         t0 = time.perf_counter()
         for g, lr in zip(groups, base):
             g["lr"] = lr * lr_factor(i, iters, lr_end)
-        st = train_step(sm, sample_rays(sm, window, n_rays))
+        st = train_step(sm, sample_rays(sm, window, n_rays) if rays is None else rays(n_rays))
         ms.append((time.perf_counter() - t0) * 1e3)
         losses.append(st.loss)
         spr.append(st.samples_per_ray)
