@@ -111,3 +111,12 @@ def test_forgetting_a_keyframe_drops_its_frames():
     fs.add(_frame(7), 0, 1, rel)  # a frame whose keyframe the sub-map no longer holds
     with pytest.raises(ValueError, match="does not hold"):
         fs.sample(0, ks, [0], 10, torch.Generator())
+
+
+def test_a_frame_that_becomes_a_keyframe_later_is_dropped_and_never_stored_again():
+    fs = FrameStore(20, 8)
+    fs.add(_frame(4), 0, 0, np.eye(4))
+    fs.add(_frame(5), 0, 0, np.eye(4))
+    fs.keyframe_added(4)  # e.g. ORB-SLAM3 reporting keyframe 4 a frame late
+    assert [f.index for f in fs.frames] == [5]
+    assert not fs.add(_frame(4), 0, 0, np.eye(4))

@@ -8,7 +8,8 @@ a tracked pose is camera-to-world (world frame, metres, OpenCV axes); the store 
 ``rel = T_ref^-1 T_frame`` (float64, the frame's camera in the reference keyframe's camera frame), so the
 frame's sub-map-frame pose is ``T_anchor^-1 T_ref`` (the keyframe's stored ``rel``, :mod:`keyframes`)
 ``@ rel``: when local BA or a loop closure moves the reference keyframe (or the sub-map's anchor), the
-frame moves with it. A frame whose reference keyframe is removed is dropped.
+frame moves with it. A frame whose reference keyframe is removed is dropped, and so is a stored frame that
+later becomes a keyframe itself (a tracker may report a keyframe some frames late): no view is kept twice.
 
 Memory is bounded: at most ``TrainConfig.frame_max`` frames over all sub-maps, kept as a uniform
 sample of every frame committed so far (reservoir sampling, its own random stream seeded from the run
@@ -62,6 +63,8 @@ class FrameStore:
         self._rng = np.random.default_rng([seed, 0xF5])  # reservoir replacement
         self._gen = torch.Generator().manual_seed(seed + 0xF5)  # pixel subsets
         self._packed: dict[int, tuple[torch.Tensor, ...]] = {}  # per sub-map, until the store changes
+        self.pending: tuple[Frame, np.ndarray] | None = None  # the latest tracked frame and pose, not yet offered
+        self._kf_frames: set[int] = set()  # frame indices that became keyframes
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -70,12 +73,25 @@ class FrameStore:
         """Bytes of the stored pixels (the packed copies not counted)."""
         return sum(f.nbytes() for f in self.frames)
 
+    def take_pending(self) -> tuple[Frame, np.ndarray] | None:
+        """The pending (frame, camera-to-world pose), cleared."""
+        p, self.pending = self.pending, None
+        return p
+
+    def keyframe_added(self, index: int) -> None:
+        """Frame ``index`` became a keyframe: never store it, drop it if stored."""
+        self._kf_frames.add(index)
+        n = len(self.frames)
+        self.frames = [f for f in self.frames if f.index != index]
+        if len(self.frames) != n:
+            self._packed.clear()
+
     def add(self, frame: Frame, submap: int, ref: int, rel: np.ndarray) -> bool:
         """Offer a frame (``rel`` = T_ref^-1 T_frame). Returns whether it is stored now (the
-        reservoir may later replace it)."""
+        reservoir may later replace it); never a frame that became a keyframe."""
         d = np.ascontiguousarray(frame.depth, dtype=np.float32).reshape(-1)
         valid = np.flatnonzero(d > 0)
-        if valid.size == 0:
+        if valid.size == 0 or frame.index in self._kf_frames:
             return False
         self.n_seen += 1
         slot = len(self.frames)

@@ -76,8 +76,6 @@ class SubmapManager:
         if tc.final_from == "frames":
             self.frames = FrameStore(tc.frame_pixels, tc.frame_max, ctx.seed, ctx.device)
             self.inputs = MapperInput.FRAMES
-        self._pending: tuple[Frame, np.ndarray] | None = None  # the latest tracked frame, not yet committed
-        self._kf_frames: set[int] = set()  # frame indices that became keyframes
 
     @property
     def loop_log(self) -> list[PoseUpdateReport]:
@@ -140,7 +138,7 @@ class SubmapManager:
         self.kf_submap[kf.kf_id] = sid
         self.n_keyframes += 1
         if self.frames is not None:
-            self._kf_frames.add(kf.frame.index)
+            self.frames.keyframe_added(kf.frame.index)
         return KeyframeReport(submap=sid, new_submap=created)
 
     def add_keyframe(self, kf: Keyframe) -> KeyframeReport:
@@ -163,22 +161,19 @@ class SubmapManager:
         if self.frames is None:
             return FrameReport(skipped="train.final_from is not frames")
         stored = self._commit_frame()
-        self._pending = (frame, np.asarray(pose, dtype=np.float64).copy())
+        self.frames.pending = (frame, np.asarray(pose, dtype=np.float64).copy())
         return FrameReport(integrated=stored)
 
     def _commit_frame(self) -> bool:
-        """Store the pending frame relative to the newest keyframe (its reference), unless it became a
-        keyframe or no keyframe exists yet. Returns whether it was stored."""
-        pending, self._pending = self._pending, None
-        if pending is None or self.frames is None or not self.kf_submap:
-            return False
-        frame, pose = pending
-        if frame.index in self._kf_frames:
+        """Store the frame store's pending frame relative to the newest keyframe (its reference), unless it
+        became a keyframe or no keyframe exists yet. Returns whether it was stored."""
+        pending = self.frames.take_pending() if self.frames is not None else None
+        if pending is None or not self.kf_submap:
             return False
         ref = next(reversed(self.kf_submap))
         sid = self.kf_submap[ref]
-        rel = se3.inv(self.submaps[sid].keyframe_pose(ref)) @ pose
-        return self.frames.add(frame, sid, ref, rel)
+        assert self.frames is not None
+        return self.frames.add(pending[0], sid, ref, se3.inv(self.submaps[sid].keyframe_pose(ref)) @ pending[1])
 
     def update_poses(self, update: PoseUpdate) -> PoseUpdateReport:
         for kid in update.removed:
