@@ -329,6 +329,8 @@ class TrainConfig:
     final_from: Literal["keyframes", "frames"] = "keyframes"  # frames: the final refinement also draws from every tracked frame (ngel/mapping/frame_store.py)
     frame_pixels: PosInt = 20000  # final_from=frames: valid pixels kept per tracked non-keyframe frame
     frame_max: PosInt = 256  # final_from=frames: frames kept in all (a uniform sample; <= frame_max * frame_pixels * 19 B)
+    exposure_gauge: Literal["first", "mean"] = "first"  # canonical colour = the anchor keyframe's exposure | the keyframes' mean (ngel/mapping/exposure.py)
+    final_exposure: Literal["train", "freeze", "raw"] = "train"  # exposure table in the final refinement: trained (rates decayed like the rest) | frozen | not applied (raw colours)
 
 
 @dataclass

@@ -4,9 +4,26 @@ Auto-exposure cameras (7-Scenes, TUM) record the same surface with a different g
 from frame to frame. The map keeps one canonical colour; keyframe k sees it through a per-channel
 affine map ``c_k = exp(a_k) * c + b_k`` (``a_k``, ``b_k``: (3,) per RGB channel, colour in [0, 1]).
 The parameters of all keyframes of a sub-map are one (N_kf, 6) table ``[a | b]``, trained by the
-same optimiser as the map (its own learning rate). The first keyframe added (the sub-map's anchor)
-is pinned to the identity, which removes the gauge freedom between the map's colour and the
-corrections (without it any common gain could move between the two).
+same optimiser as the map (its own learning rate).
+
+Gauge (``TrainConfig.exposure_gauge``): any common per-channel gain G and offset B could move
+between the map's colour and the corrections (``c -> G c + B`` with ``exp(a_k) -> exp(a_k) / G``,
+``b_k -> b_k - exp(a_k) B / G``), so two constraints per channel fix which exposure the canonical
+colour has:
+
+- ``first``: the first keyframe added (the sub-map's anchor) is pinned to the identity; the
+  canonical colour is the anchor's exposure.
+- ``mean``: the corrections of the sub-map's keyframes have zero mean per channel,
+  ``mean_k a_k = 0`` (geometric-mean gain 1) and ``mean_k b_k = 0``; the canonical colour is the
+  keyframes' average exposure. Implemented by re-centring in the forward pass: the table used is
+  ``w - mean_k(w)`` over the keyframes still in the sub-map, so the constraint holds exactly at every
+  step, the gradient reaching ``w`` is the constrained one (projected onto zero mean) and no extra
+  loss weight is needed. The alternatives were rejected: a penalty ``|mean w|^2`` holds the gauge only
+  approximately and adds a weight to tune; projecting ``w`` after each optimiser step would have to
+  hook into the shared Adam (and Adam's per-element scaling moves the mean between projections).
+  The raw mean itself is free (it gets no gradient from the loss but Adam may drift it); it is
+  invisible. A new keyframe's raw row starts at the current raw mean, i.e. at a zero correction,
+  so adding it changes no other keyframe's correction; a removed keyframe leaves the mean.
 
 Evaluation renders the map's canonical colour, i.e. **no per-view correction** (an evaluation
 view is not a keyframe, so it has no learned correction, and the evaluation protocol is not
@@ -15,37 +32,60 @@ colour is to each view.
 """
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 import torch
 from torch import nn
 
 from ngel.octree.features import grow_param_in_optimizer
 
+GAUGES = ("first", "mean")
+
 
 class KeyframeExposure(nn.Module):
-    """Table of per-keyframe affine colour corrections (see module docstring)."""
+    """Table of per-keyframe affine colour corrections (see module docstring); ``gauge`` first | mean."""
 
-    def __init__(self, device: torch.device | str = "cpu") -> None:
+    def __init__(self, device: torch.device | str = "cpu", gauge: Literal["first", "mean"] = "first") -> None:
         super().__init__()
+        if gauge not in GAUGES:
+            raise ValueError(f"exposure gauge must be one of {'|'.join(GAUGES)}, got {gauge!r}")
         self.device = torch.device(device)
+        self.gauge = gauge
         self.weight = nn.Parameter(torch.zeros(0, 6, device=self.device))
-        self.rows: dict[int, int] = {}  # keyframe id -> row of ``weight``
+        self.rows: dict[int, int] = {}  # keyframe id -> row of ``weight`` (keyframes in the sub-map)
+        self._active = torch.zeros(0, dtype=torch.bool, device=self.device)  # per row: its keyframe is in the sub-map (the mean gauge averages these)
 
     def add(self, kf_id: int, opt: torch.optim.Optimizer | None = None) -> None:
         """Give keyframe ``kf_id`` a row (identity correction); ``opt`` holding ``weight`` is padded."""
         if kf_id in self.rows:
             return
         old = self.weight
-        new = nn.Parameter(torch.cat([old.detach(), torch.zeros(1, 6, device=self.device)], dim=0))
+        row = torch.zeros(1, 6, device=self.device)
+        if self.gauge == "mean" and bool(self._active.any()):
+            row = old.detach()[self._active].mean(0, keepdim=True)  # zero correction after re-centring
+        new = nn.Parameter(torch.cat([old.detach(), row], dim=0))
         grow_param_in_optimizer(opt, old, new)
         self.weight = new
         self.rows[kf_id] = new.shape[0] - 1
+        self._active = torch.cat([self._active, torch.ones(1, dtype=torch.bool, device=self.device)])
+
+    def remove(self, kf_id: int) -> None:
+        """Drop keyframe ``kf_id`` (its row stays in ``weight``, unused, outside the mean)."""
+        r = self.rows.pop(kf_id, None)
+        if r is not None:
+            self._active[r] = False
 
     def _table(self) -> torch.Tensor:
-        """(N_kf, 6) parameters with the first row pinned to zero (identity, no gradient)."""
+        """(N_rows, 6) parameters in the gauge: the first row pinned to zero (identity, no gradient),
+        or every row minus the mean of the sub-map's keyframes' rows."""
         w = self.weight
         if w.shape[0] == 0:
             return w
+        if self.gauge == "mean":
+            if not bool(self._active.any()):
+                return w
+            return w - w[self._active].mean(0, keepdim=True)
         return torch.cat([w[:1].detach() * 0.0, w[1:]], dim=0)
 
     def row_index(self, kf_ids: torch.Tensor) -> torch.Tensor:

@@ -47,7 +47,7 @@ class SubMapState:
         self.decoders = Decoders(oc.feature_dim, dc.hidden, dc.blocks, dc.occ_channels, dc.color_blocks,
                                  dc.color_hidden).to(self.device)
         # per-keyframe colour correction (TrainConfig.exposure = affine), trained with the map
-        self.exposure = KeyframeExposure(self.device) if self.train_cfg.exposure == "affine" else None
+        self.exposure = KeyframeExposure(self.device, self.train_cfg.exposure_gauge) if self.train_cfg.exposure == "affine" else None
         self.keyframes = KeyframeStore(self.device)
         self.gen = torch.Generator().manual_seed(seed)  # ray picks and sample jitter
         self.rng = np.random.default_rng(seed)  # keyframe windows
@@ -108,6 +108,8 @@ class SubMapState:
 
     def remove_keyframe(self, kf_id: int) -> None:
         self.keyframes.remove(kf_id)
+        if self.exposure is not None:
+            self.exposure.remove(kf_id)
 
     def compile(self, **kwargs) -> None:
         """``torch.compile`` the per-sample decoders (dynamic shapes; first call compiles)."""

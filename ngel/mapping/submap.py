@@ -43,10 +43,11 @@ class SubMap(SubMapState):
         return training.train_step(self, batch)
 
     def train(self, iters: int, window_ids: list[int] | None = None, n_rays: int | None = None,
-              lr_end: float = 1.0, rays: Callable[[int], RayBatch] | None = None) -> TrainStats:
+              lr_end: float = 1.0, rays: Callable[[int], RayBatch] | None = None,
+              exposure: str = "train") -> TrainStats:
         """:func:`ngel.mapping.training.train`: ``iters`` iterations on the window (default: newest +
-        random) or on the rays ``rays(n)`` draws."""
-        return training.train(self, iters, window_ids, n_rays, lr_end, rays)
+        random) or on the rays ``rays(n)`` draws; ``exposure``: the exposure table's part."""
+        return training.train(self, iters, window_ids, n_rays, lr_end, rays, exposure)
 
     def render_rays(self, origins: torch.Tensor, dirs: torch.Tensor, frame: str = "world", near: float = 0.01,
                     far: float | None = None, chunk: int = 4096) -> RayRender:

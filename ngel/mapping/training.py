@@ -4,6 +4,7 @@ Functions of a :class:`~ngel.mapping.state.SubMapState`, whose ``opt`` holds the
 (features and decoders, built by the first step; octree growth extends its state)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import Callable
@@ -137,12 +138,19 @@ def lr_factor(i: int, iters: int, lr_end: float) -> float:
 
 
 def train(sm: SubMapState, iters: int, window_ids: list[int] | None = None, n_rays: int | None = None,
-          lr_end: float = 1.0, rays: Callable[[int], RayBatch] | None = None) -> TrainStats:
+          lr_end: float = 1.0, rays: Callable[[int], RayBatch] | None = None,
+          exposure: str = "train") -> TrainStats:
     """``iters`` iterations on ``n_rays`` (default TrainConfig.rays_per_iter) rays per iteration
     from the window (default :func:`default_window`), or from ``rays(n_rays)`` when given (e.g. the
     frame store's drawing, :mod:`ngel.mapping.frame_store`; ``window_ids`` is then only reported).
     ``lr_end`` < 1: every learning rate follows :func:`lr_factor` over these iterations (the rates of
-    ``TrainConfig`` are restored afterwards)."""
+    ``TrainConfig`` are restored afterwards).
+    ``exposure`` (with an exposure table; ``TrainConfig.final_exposure`` for the final refinement):
+    train (the table is trained like the map) | freeze (its learning rate is 0 over these iterations)
+    | raw (the rays are compared with the canonical colour, no correction: the map's colour is fitted
+    to the recorded colours again, the table is untouched)."""
+    if exposure not in ("train", "freeze", "raw"):
+        raise ValueError(f"exposure must be train|freeze|raw, got {exposure!r}")
     window = list(window_ids) if window_ids is not None else default_window(sm)
     n_rays = n_rays or sm.train_cfg.rays_per_iter
     losses, ms, spr, gspr = [], [], [], []
@@ -150,11 +158,14 @@ def train(sm: SubMapState, iters: int, window_ids: list[int] | None = None, n_ra
         return TrainStats(window=tuple(window))
     groups = optimizer(sm).param_groups
     base = [g["lr"] for g in groups]
+    fixed = [sm.exposure is not None and exposure != "train" and any(p is sm.exposure.weight for p in g["params"])
+             for g in groups]
     for i in range(iters):
         t0 = time.perf_counter()
-        for g, lr in zip(groups, base):
-            g["lr"] = lr * lr_factor(i, iters, lr_end)
-        st = train_step(sm, sample_rays(sm, window, n_rays) if rays is None else rays(n_rays))
+        for g, lr, fix in zip(groups, base, fixed):
+            g["lr"] = 0.0 if fix else lr * lr_factor(i, iters, lr_end)
+        batch = sample_rays(sm, window, n_rays) if rays is None else rays(n_rays)
+        st = train_step(sm, batch if exposure != "raw" else dataclasses.replace(batch, kf=None))
         ms.append((time.perf_counter() - t0) * 1e3)
         losses.append(st.loss)
         spr.append(st.samples_per_ray)
