@@ -3,7 +3,7 @@
 # Usage: RUNS=/path/to/runs [GROUP=name] results/reference/realtime_idle/run.sh   (from the checkout to measure, venv active)
 # Rows: 7-Scenes (100 replayed frames) and synthetic/default (150 frames) with ORB-SLAM3 in real-time replay, the
 # tracker alone, the default command (with the final refinement), and lock-step at the budget the real-time runs reach
-# (M = 1000, 30 iterations per keyframe). Needs /work/shared/data (../shared/data) for 7-Scenes.
+# (M = 1000, 30 iterations per keyframe). Needs ../shared/data for 7-Scenes and the ORB vocabulary of `make setup`.
 set -u
 : "${RUNS:?set RUNS}"; G=${GROUP:-g1}; OUT=$RUNS/$G; mkdir -p "$OUT"
 DATA=${DATA:-$(cd "$(dirname "$0")/../../.." && pwd)/../shared/data}

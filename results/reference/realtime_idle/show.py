@@ -17,6 +17,9 @@ def main(argv: list[str]) -> int:
             print(f"{d}: no metrics.json")
             continue
         m = json.loads(p.read_text())
+        if m.get("status") == "failed":
+            print(f"{d}: failed: {m.get('error')}")
+            continue
         vals = (f"{k}={round(m[k], 3) if isinstance(m[k], float) else m[k]}" for k in KEYS if k in m)
         print(p.name if d.endswith(".json") else Path(d).name, " ".join(vals))
     return 0
