@@ -225,9 +225,9 @@ def test_finish_runs_the_final_refinement_on_all_keyframes_with_its_lr_decay(mon
         m.add_keyframe(Keyframe(i, _frame(i, _pose(0.01 * i)), _pose(0.01 * i)))
     calls = []
     train = type(m.submaps[0]).train
-    monkeypatch.setattr(type(m.submaps[0]), "train", lambda sm, iters, window_ids=None, n_rays=None, lr_end=1.0, exposure="train":
-                        calls.append((iters, tuple(window_ids), lr_end, exposure))
-                        or train(sm, iters, window_ids, n_rays, lr_end, exposure=exposure))
+    monkeypatch.setattr(type(m.submaps[0]), "train", lambda sm, iters, window_ids=None, n_rays=None, lr_end=1.0, rays=None,
+                        exposure="train": calls.append((iters, tuple(window_ids), lr_end, exposure))
+                        or train(sm, iters, window_ids, n_rays, lr_end, rays, exposure=exposure))
     n = m.stats().mapping_iters
     m.finish()
     assert calls == [(3, (0, 1, 2), 0.25, "train")] and m.stats().mapping_iters == n + 3

@@ -186,11 +186,16 @@ class SubmapManager:
             return self.loop_closing.local_ba(self.submaps, self.anchors, self.kf_submap, update)
         return self.loop_closing.loop(self.submaps, self.anchors, self.kf_submap, update)
 
-    def _train_all(self, sid: int, iters: int, lr_end: float = 1.0, exposure: str = "train") -> None:
+    def _train_all(self, sid: int, iters: int, lr_end: float = 1.0, exposure: str = "train",
+                   frames: bool = False) -> None:
         """``iters`` iterations of sub-map ``sid`` on all its keyframes (fine-tuning, final iterations;
         learning rates decayed to ``lr_end`` x over them, :func:`ngel.mapping.training.lr_factor`;
-        ``exposure``: the exposure table's part, :func:`ngel.mapping.training.train`)."""
-        st = self.submaps[sid].train(iters, window_ids=self.submaps[sid].keyframe_ids, lr_end=lr_end, exposure=exposure)
+        ``exposure``: the exposure table's part, :func:`ngel.mapping.training.train`); with ``frames``
+        and a frame store, also on the sub-map's stored frames (:meth:`FrameStore.sample`)."""
+        sm = self.submaps[sid]
+        ids, fs = sm.keyframe_ids, self.frames if frames else None
+        rays = None if fs is None else (lambda n: fs.sample(sid, sm.keyframes, ids, n, sm.gen))
+        st = sm.train(iters, window_ids=ids, lr_end=lr_end, rays=rays, exposure=exposure)
         self.iter_ms += st.iter_ms
 
     def _finetune(self, budget: int) -> int:
@@ -207,15 +212,8 @@ class SubmapManager:
         extra = self.cfg.train.final_iters
         if extra <= 0:
             return
-        for sid, sm in enumerate(self.submaps):
-            if self.frames is None:
-                self._train_all(sid, extra, self.cfg.train.final_lr_end, self.cfg.train.final_exposure)
-                continue
-            fs, ids = self.frames, sm.keyframe_ids
-            st = sm.train(extra, window_ids=ids, lr_end=self.cfg.train.final_lr_end,
-                          rays=lambda n, sid=sid, sm=sm: fs.sample(sid, sm.keyframes, ids, n, sm.gen),
-                          exposure=self.cfg.train.final_exposure)
-            self.iter_ms += st.iter_ms
+        for sid in range(len(self.submaps)):
+            self._train_all(sid, extra, self.cfg.train.final_lr_end, self.cfg.train.final_exposure, frames=True)
 
     # ------------------------------------------------------------------ rendering / mesh
     def _view_window(self, sid: int, c2w: np.ndarray, K: Intrinsics) -> tuple[int, int, int, int] | None:
