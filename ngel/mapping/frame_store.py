@@ -143,14 +143,15 @@ class FrameStore:
                gen: torch.Generator) -> RayBatch:
         """``n_rays`` rays of sub-map ``submap`` (sub-map frame) from keyframes ``kf_ids`` of
         ``keyframes`` and the sub-map's stored frames, every view weighted by its valid pixels."""
-        frames = [f for f in self.of_submap(submap) if f.ref in keyframes]
-        if len(frames) != len(self.of_submap(submap)):
+        frames = self.of_submap(submap)
+        if any(f.ref not in keyframes for f in frames):
             raise ValueError(f"sub-map {submap}: stored frames refer to keyframes it does not hold")
-        kfs = [keyframes[i] for i in kf_ids]
-        n_k = len(kfs)
-        weights = torch.tensor([k.valid.numel() for k in kfs] + [f.weight for f in frames], dtype=torch.float64)
         if not frames:
             return keyframes.sample_rays(kf_ids, n_rays, gen)
+        kfs = [keyframes[i] for i in kf_ids]
+        n_k = len(kfs)
+        kcounts = torch.tensor([k.valid.numel() for k in kfs], dtype=torch.long)
+        weights = torch.cat([kcounts, torch.tensor([f.weight for f in frames], dtype=torch.long)]).double()
         cum = torch.cumsum(weights, 0)
         which = torch.searchsorted(cum, torch.rand(n_rays, generator=gen, dtype=torch.float64) * cum[-1], right=True)
         which = which.clamp_(max=len(weights) - 1)
@@ -158,7 +159,6 @@ class FrameStore:
         is_k = which < n_k
         ik, jf = torch.nonzero(is_k).squeeze(1), torch.nonzero(~is_k).squeeze(1)
         wk = which[ik]
-        kcounts = torch.tensor([k.valid.numel() for k in kfs], dtype=torch.long)
         lk = torch.minimum((u[ik] * kcounts[wk]).long(), kcounts[wk] - 1)
         kb = keyframes.rays_at(kf_ids, kfs, wk, lk)
         rgb, depth, dirs, offs, counts = self._pack(submap)
