@@ -54,7 +54,6 @@ class KeyframeExposure(nn.Module):
         self.gauge = gauge
         self.weight = nn.Parameter(torch.zeros(0, 6, device=self.device))
         self.rows: dict[int, int] = {}  # keyframe id -> row of ``weight`` (keyframes in the sub-map)
-        self._active = torch.zeros(0, dtype=torch.bool, device=self.device)  # per row: its keyframe is in the sub-map (the mean gauge averages these)
 
     def add(self, kf_id: int, opt: torch.optim.Optimizer | None = None) -> None:
         """Give keyframe ``kf_id`` a row (identity correction); ``opt`` holding ``weight`` is padded."""
@@ -62,19 +61,20 @@ class KeyframeExposure(nn.Module):
             return
         old = self.weight
         row = torch.zeros(1, 6, device=self.device)
-        if self.gauge == "mean" and bool(self._active.any()):
-            row = old.detach()[self._active].mean(0, keepdim=True)  # zero correction after re-centring
+        if self.gauge == "mean" and self.rows:
+            row = old.detach()[self._active_rows()].mean(0, keepdim=True)  # zero correction after re-centring
         new = nn.Parameter(torch.cat([old.detach(), row], dim=0))
         grow_param_in_optimizer(opt, old, new)
         self.weight = new
         self.rows[kf_id] = new.shape[0] - 1
-        self._active = torch.cat([self._active, torch.ones(1, dtype=torch.bool, device=self.device)])
 
     def remove(self, kf_id: int) -> None:
         """Drop keyframe ``kf_id`` (its row stays in ``weight``, unused, outside the mean)."""
-        r = self.rows.pop(kf_id, None)
-        if r is not None:
-            self._active[r] = False
+        self.rows.pop(kf_id, None)
+
+    def _active_rows(self) -> torch.Tensor:
+        """Rows of the keyframes still in the sub-map, ascending (what the mean gauge averages)."""
+        return torch.tensor(sorted(self.rows.values()), dtype=torch.long, device=self.device)
 
     def _table(self) -> torch.Tensor:
         """(N_rows, 6) parameters in the gauge: the first row pinned to zero (identity, no gradient),
@@ -83,9 +83,9 @@ class KeyframeExposure(nn.Module):
         if w.shape[0] == 0:
             return w
         if self.gauge == "mean":
-            if not bool(self._active.any()):
+            if not self.rows:
                 return w
-            return w - w[self._active].mean(0, keepdim=True)
+            return w - w[self._active_rows()].mean(0, keepdim=True)
         return torch.cat([w[:1].detach() * 0.0, w[1:]], dim=0)
 
     def row_index(self, kf_ids: torch.Tensor) -> torch.Tensor:
