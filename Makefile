@@ -14,7 +14,14 @@ BENCH := $(BIN)/bench
 # modules a run imports are compiled once after install instead, with PYTHONDONTWRITEBYTECODE lifted for that
 # one import (machines that set it would otherwise recompile them in every process).
 PIP := $(BIN)/pip install -q --no-compile
-WARM_IMPORTS := torch numpy scipy cv2 open3d skimage pandas matplotlib yaml rich tqdm evo.core.trajectory \
+# The list is what a run imports: torch._dynamo is imported by torch.optim's first optimiser (with
+# sympy & co., ~900 modules: 3.4 s of every run when not compiled), scipy.ndimage by the 7-Scenes colour
+# registration, SSIM, marching cubes, evo's metrics and pyarrow's pandas glue by the evaluation
+# (skimage loads its submodules lazily: named by their module); the project's own modules are compiled
+# whole (compileall, 124 files).
+WARM_IMPORTS := torch torch._dynamo numpy scipy scipy.ndimage cv2 open3d skimage skimage.metrics._structural_similarity \
+                skimage.measure._marching_cubes_lewiner pandas pyarrow.pandas_compat matplotlib yaml rich tqdm \
+                colorama evo.core.trajectory evo.core.metrics evo.core.sync \
                 ngel.slam bench.cli bench.runner bench.eval.evaluate bench.figures
 WARM_IMPORTS_TEST := pytest ray
 
@@ -43,6 +50,7 @@ $(VENV)/.installed-core: pyproject.toml Makefile
 	$(PIP) torch==2.13.0
 	$(PIP) -e .
 	env -u PYTHONDONTWRITEBYTECODE $(BIN)/python -c "import importlib; [importlib.import_module(m) for m in '$(WARM_IMPORTS)'.split()]"
+	env -u PYTHONDONTWRITEBYTECODE $(BIN)/python -m compileall -q ngel bench
 	@touch $@
 
 # plus the test tools and Ray (make test, sweeps on Ray)
