@@ -18,6 +18,21 @@ def test_morton_round_trip_and_layout():
     assert torch.equal(morton_decode(c >> 3), xyz >> 1)
 
 
+def test_morton_encode_of_any_layout_is_the_bit_interleaving():
+    """Batched (..., 3) and non-contiguous inputs (a transposed view, int32) give the codes of the
+    bit-by-bit definition, in the input's shape."""
+    g = torch.Generator().manual_seed(1)
+    xyz = torch.randint(0, 1 << 21, (3, 50, 4), generator=g).permute(1, 2, 0)  # (50, 4, 3), strided
+    assert not xyz.is_contiguous()
+    want = torch.zeros(50, 4, dtype=torch.int64)
+    for bit in range(21):
+        for axis in range(3):
+            want |= ((xyz[..., axis] >> bit) & 1) << (3 * bit + axis)
+    assert torch.equal(morton_encode(xyz), want)
+    assert torch.equal(morton_encode(xyz.int()), want)
+    assert morton_encode(torch.tensor([3, 1, 2])).item() == 0b101011  # one point: (x, y, z) = (3, 1, 2)
+
+
 def test_insert_levels_children_and_lookup():
     oc = Octree(bound=1.28, voxel_size=0.04)
     assert oc.depth == 5 and oc.res == 32

@@ -37,8 +37,10 @@ def _compact3(v: torch.Tensor) -> torch.Tensor:
 
 def morton_encode(xyz: torch.Tensor) -> torch.Tensor:
     """Integer coordinates (..., 3) in [0, 2**21) -> int64 Morton codes (...)."""
-    xyz = xyz.long()
-    return _spread3(xyz[..., 0]) | (_spread3(xyz[..., 1]) << 1) | (_spread3(xyz[..., 2]) << 2)
+    # axis-major copy: the bit operations on the strided views xyz[..., k] took the slow,
+    # multi-threaded strided path (8 ms for 43k corners on 2 threads, 400 ms under load, vs 1.5 ms)
+    x, y, z = xyz.long().movedim(-1, 0).contiguous()
+    return _spread3(x) | (_spread3(y) << 1) | (_spread3(z) << 2)
 
 
 def morton_decode(code: torch.Tensor) -> torch.Tensor:
