@@ -92,3 +92,20 @@ def test_depth_holes_take_the_nearest_depth():
     assert np.array_equal(a, b)
     inf = register_color(rgb, np.zeros_like(full), Kd, Kc, T_DC)  # no depth at all: plane at infinity
     assert not np.array_equal(a, inf)
+
+
+def test_pixel_directions_are_built_once_per_camera_and_never_written():
+    """The per-pixel directions are cached per (intrinsics, size), read-only; registering twice gives
+    the same image and leaves the cache unchanged."""
+    from bench.loaders import registration
+
+    frames, _, Kd, Kc = _two_camera_frames(1)
+    f = frames[0]
+    a = register_color(f.rgb, f.depth, Kd, Kc, T_DC)
+    d = registration._depth_pixel_dirs(Kd, *f.depth.shape)
+    before = d.copy()
+    assert not d.flags.writeable
+    assert np.array_equal(register_color(f.rgb, f.depth, Kd, Kc, T_DC), a)
+    assert registration._depth_pixel_dirs(Kd, *f.depth.shape) is d and np.array_equal(d, before)
+    v, u = 7, 11
+    assert np.allclose(d[v, u], [(u - Kd.cx) / Kd.fx, (v - Kd.cy) / Kd.fy, 1.0])

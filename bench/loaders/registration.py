@@ -8,18 +8,29 @@ surroundings instead of jumping by f·t/z ≈ 14 px at 1 m); an image without an
 through the plane at infinity."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ngel.geometry.camera import pixel_dirs, project
 from ngel.types import Intrinsics
 
 
+@functools.lru_cache(maxsize=4)
+def _depth_pixel_dirs(K_depth: Intrinsics, h: int, w: int) -> np.ndarray:
+    """(H, W, 3) float64 unit-z directions through every pixel of the depth camera, read-only: the
+    same for every frame of a sequence, built once."""
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    dirs = pixel_dirs(K_depth, u, v)
+    dirs.setflags(write=False)
+    return dirs
+
+
 def color_sample_coords(depth: np.ndarray, K_depth: Intrinsics, K_color: Intrinsics,
                         t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Colour-image pixel coordinates (map_x, map_y), float32 (H, W), of each depth pixel."""
     h, w = depth.shape
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    dirs = pixel_dirs(K_depth, u, v)  # (H, W, 3), unit z
+    dirs = _depth_pixel_dirs(K_depth, h, w)  # (H, W, 3), unit z
     ok = depth > 0
     if not ok.any():  # plane at infinity
         mx, my = project(K_color, dirs)
