@@ -339,6 +339,63 @@ def read_csv(path: str | Path, required: tuple[str, ...]):
 
 
 @dataclass(frozen=True)
+class CsvTable:
+    """A run-folder CSV as its text cells (stripped; a short row is padded with ""), by column:
+    :meth:`num` for numbers (float64, NaN where a cell is not a number), :meth:`text` for labels.
+    What the evaluation of a run reads instead of a DataFrame: pandas alone took ~0.5 s to import."""
+
+    path: Path
+    columns: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def has(self, column: str) -> bool:
+        return column in self.columns
+
+    def text(self, column: str) -> list[str]:
+        """The cells of ``column`` ("" for every row when the column is absent)."""
+        if column not in self.columns:
+            return [""] * len(self.rows)
+        k = self.columns.index(column)
+        return [r[k] for r in self.rows]
+
+    def num(self, column: str) -> np.ndarray:
+        """The cells of ``column`` as float64 (NaN where empty, not a number, or the column is absent)."""
+        def f(c: str) -> float:
+            try:
+                return float(c)
+            except ValueError:
+                return float("nan")
+
+        return np.array([f(c) for c in self.text(column)], dtype=np.float64)
+
+
+def read_table(path: str | Path, required: tuple[str, ...]) -> CsvTable:
+    """A run-folder CSV (header line, comma-separated cells, no quoting) as a :class:`CsvTable`;
+    FileNotFoundError / BenchError naming the file when it is absent, empty, has a row longer than
+    its header, or lacks a ``required`` column."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    lines = [ln for ln in read_text(path, "CSV file").splitlines() if ln.strip()]
+    if not lines:
+        raise BenchError(f"{path}: unreadable CSV (no header line)")
+    cols = tuple(c.strip() for c in lines[0].split(","))
+    rows = []
+    for n, ln in enumerate(lines[1:], 2):
+        cells = tuple(c.strip() for c in ln.split(","))
+        if len(cells) > len(cols):
+            raise BenchError(f"{path}:{n}: unreadable CSV ({len(cells)} cells, the header has {len(cols)})")
+        rows.append(cells + ("",) * (len(cols) - len(cells)))
+    missing = [c for c in required if c not in cols]
+    if missing:
+        raise BenchError(f"{path}: missing column(s) {', '.join(missing)}")
+    return CsvTable(path, cols, tuple(rows))
+
+
+@dataclass(frozen=True)
 class MemoryLog:
     """``memory.csv`` as float arrays (NaN where a cell is not a number); ``n_submaps`` None when the
     column is absent."""
@@ -350,11 +407,5 @@ class MemoryLog:
 
 def read_memory(path: str | Path) -> MemoryLog:
     """``memory.csv`` (needs ``kf_index`` and ``map_bytes``)."""
-    import pandas as pd
-
-    df = read_csv(path, MEMORY_COLS[:2])
-
-    def col(k: str) -> np.ndarray:
-        return pd.to_numeric(df[k], errors="coerce").to_numpy(float)
-
-    return MemoryLog(col("kf_index"), col("map_bytes"), col("n_submaps") if "n_submaps" in df.columns else None)
+    t = read_table(path, MEMORY_COLS[:2])
+    return MemoryLog(t.num("kf_index"), t.num("map_bytes"), t.num("n_submaps") if t.has("n_submaps") else None)

@@ -54,6 +54,31 @@ def test_memory_reader(tmp_path):
         rf.read_memory(p)
 
 
+def test_table_reader_matches_pandas_and_names_the_file(tmp_path):
+    """``read_table`` (the evaluation's pandas-free reader) gives the numbers and labels that
+    ``read_csv`` + ``pd.to_numeric(errors="coerce")`` give; its errors name the file."""
+    import pandas as pd
+
+    p = tmp_path / rf.FRAMES
+    p.write_text(rf.FRAMES_HEADER + "\n0,0.100000,ok,0,\n1,,skipped,,\n2,0.300000,lost,1,loop\n3,1e-3,ok\n")
+    t, df = rf.read_table(p, ("frame", "timestamp")), rf.read_csv(p, ("frame", "timestamp"))
+    assert len(t) == 4 and t.columns == tuple(rf.FRAMES_HEADER.split(","))
+    for c in ("frame", "timestamp", "map_generation"):
+        assert np.array_equal(t.num(c), pd.to_numeric(df[c], errors="coerce").to_numpy(float), equal_nan=True)
+    assert t.text("state") == ["ok", "skipped", "lost", "ok"] and t.text("pose_update") == ["", "", "loop", ""]
+    assert not t.has("dropped") and np.isnan(t.num("dropped")).all() and t.text("dropped") == [""] * 4
+    with pytest.raises(BenchError, match="missing column\\(s\\) dropped"):
+        rf.read_table(p, ("frame", "dropped"))
+    p.write_text("a,b\n1,2,3\n")
+    with pytest.raises(BenchError, match=r"frames\.csv:2: unreadable CSV"):
+        rf.read_table(p, ())
+    p.write_text("")
+    with pytest.raises(BenchError, match=r"frames\.csv: unreadable CSV"):
+        rf.read_table(p, ())
+    with pytest.raises(FileNotFoundError, match="nope.csv"):
+        rf.read_table(tmp_path / "nope.csv", ())
+
+
 def test_depth_png_scale_and_config_reader(tmp_path):
     d = np.array([[0.0, 1.0, np.nan, 20.0]])
     assert rf.depth_png(d).tolist() == [[0, 5000, 0, 65535]]

@@ -22,7 +22,7 @@ LATENCY_COLS = rf.LATENCY_COLS
 KF_COLS = rf.KF_COLS
 
 
-_read_csv = rf.read_csv
+_read_table = rf.read_table
 
 
 def _pct(x: np.ndarray, q: float) -> float:
@@ -30,11 +30,9 @@ def _pct(x: np.ndarray, q: float) -> float:
 
 
 def kf_latency(path: str | Path) -> dict:
-    import pandas as pd
-
-    df = _read_csv(Path(path), ("kf_id", "arrival_s", "integrated_s"))
-    arr = pd.to_numeric(df["arrival_s"], errors="coerce").to_numpy(float)
-    integ = pd.to_numeric(df["integrated_s"], errors="coerce").to_numpy(float)
+    df = _read_table(Path(path), ("kf_id", "arrival_s", "integrated_s"))
+    arr = df.num("arrival_s")
+    integ = df.num("integrated_s")
     order = np.argsort(arr, kind="stable")
     arr, integ = arr[order], integ[order]
     done = np.isfinite(integ) & np.isfinite(arr)
@@ -49,18 +47,16 @@ def kf_latency(path: str | Path) -> dict:
         "n_kf": int(len(arr)), "n_kf_integrated": int(done.sum()),
         "kf_integrated_before_next": float(before_next.mean()) if len(arr) else float("nan"),
     }
-    if "iters" in df.columns:
-        it = pd.to_numeric(df["iters"], errors="coerce").to_numpy(float)
+    if df.has("iters"):
+        it = df.num("iters")
         it = it[np.isfinite(it)]
         out["kf_iters_mean"] = float(it.mean()) if len(it) else float("nan")
     return out
 
 
 def schedule(path: str | Path) -> dict:
-    import pandas as pd
-
-    df = _read_csv(Path(path), ("kf_id", "integrated_s", "first_block", "iters_before_next"))
-    num = lambda c: pd.to_numeric(df[c], errors="coerce").to_numpy(float)  # noqa: E731
+    df = _read_table(Path(path), ("kf_id", "integrated_s", "first_block", "iters_before_next"))
+    num = df.num
     before, first = num("iters_before_next"), num("first_block")
     return {"sched_iters_before_next_mean": float(np.nanmean(before)) if len(df) else float("nan"),
             "sched_first_block_mean": float(np.nanmean(first)) if len(df) else float("nan"),
@@ -68,19 +64,18 @@ def schedule(path: str | Path) -> dict:
 
 
 def tracking_time(path: str | Path) -> dict:
-    import pandas as pd
-
-    df = _read_csv(Path(path), ("frame", "start_s", "end_s"))
-    dropped = pd.to_numeric(df.get("dropped", 0), errors="coerce").fillna(0).to_numpy(float) > 0
-    dt = (pd.to_numeric(df["end_s"], errors="coerce") - pd.to_numeric(df["start_s"], errors="coerce")).to_numpy(float)
+    df = _read_table(Path(path), ("frame", "start_s", "end_s"))
+    dropped = np.nan_to_num(df.num("dropped"), nan=0.0) > 0  # no column: none dropped
+    dt = df.num("end_s") - df.num("start_s")
     ok = ~dropped & np.isfinite(dt)
-    if "state" in df.columns:  # frames the tracker never saw (perturbation drop, unreadable) have no tracking time
-        ok &= ~df["state"].astype(str).str.strip().isin(["dropped", "skipped"]).to_numpy()
+    state = df.text("state")
+    if df.has("state"):  # frames the tracker never saw (perturbation drop, unreadable) have no tracking time
+        ok &= ~np.isin(np.asarray(state, dtype=object), ["dropped", "skipped"])
     ms = dt[ok] * 1000.0
     out = {"track_ms_p50": _pct(ms, 50), "track_ms_p95": _pct(ms, 95), "n_frames": int(len(df)),
            "n_dropped": int(dropped.sum())}
-    if "state" in df.columns:
-        out["n_lost"] = int((df["state"].astype(str).str.strip() == "lost").sum())
+    if df.has("state"):
+        out["n_lost"] = sum(s == "lost" for s in state)
     return out
 
 
@@ -99,18 +94,16 @@ def memory(path: str | Path) -> dict:
 
 def latency_arrays(run_dir: str | Path) -> dict[str, np.ndarray]:
     """Raw per-keyframe latency [ms] and per-frame tracking time [ms] (for histograms)."""
-    import pandas as pd
-
     run_dir = Path(run_dir)
     out: dict[str, np.ndarray] = {}
     p = run_dir / rf.LATENCY_KF
     if p.is_file():
-        df = _read_csv(p, ("arrival_s", "integrated_s"))
-        lat = (pd.to_numeric(df["integrated_s"], errors="coerce") - pd.to_numeric(df["arrival_s"], errors="coerce"))
-        out["latency_kf_ms"] = lat.dropna().to_numpy(float) * 1000.0
+        df = _read_table(p, ("arrival_s", "integrated_s"))
+        lat = df.num("integrated_s") - df.num("arrival_s")
+        out["latency_kf_ms"] = lat[~np.isnan(lat)] * 1000.0
     p = run_dir / rf.LATENCY
     if p.is_file():
-        df = _read_csv(p, ("start_s", "end_s"))
-        dt = pd.to_numeric(df["end_s"], errors="coerce") - pd.to_numeric(df["start_s"], errors="coerce")
-        out["track_ms"] = dt.dropna().to_numpy(float) * 1000.0
+        df = _read_table(p, ("start_s", "end_s"))
+        dt = df.num("end_s") - df.num("start_s")
+        out["track_ms"] = dt[~np.isnan(dt)] * 1000.0
     return out

@@ -81,22 +81,24 @@ def read_frames(run_dir: Path) -> list[FrameRow]:
     p = run_dir / rf.FRAMES
     rows: list[FrameRow] = []
     if p.is_file():
-        df = rf.read_csv(p, ("frame", "timestamp", "state"))
-        for n, r in enumerate(df.itertuples(index=False), 2):
+        t = rf.read_table(p, ("frame", "timestamp", "state"))
+        cols = zip(t.text("frame"), t.num("timestamp"), t.text("state"), t.num("map_generation"), t.text("pose_update"))
+        for n, (frame, ts, state, gen, upd) in enumerate(cols, 2):
             try:
-                ts = float(r.timestamp) if r.timestamp == r.timestamp else None  # NaN: skipped frame
-                gen = getattr(r, "map_generation", float("nan"))
-                upd = getattr(r, "pose_update", "")
-                rows.append(FrameRow(int(r.frame), ts, str(r.state),
-                                     int(gen) if gen == gen else None, upd if isinstance(upd, str) else ""))
+                rows.append(FrameRow(int(frame), float(ts) if ts == ts else None,  # NaN: skipped frame
+                                     state, int(gen) if gen == gen else None, upd))
             except (TypeError, ValueError) as e:
                 raise BenchError(f"{p}:{n}: {e}") from None
         return rows
     lat = run_dir / rf.LATENCY
     if not lat.is_file():
         raise FileNotFoundError(f"{run_dir}: neither frames.csv nor latency.csv")
-    df = rf.read_csv(lat, ("frame", "state"))
-    return [FrameRow(int(r.frame), None, str(r.state)) for r in df.itertuples(index=False)]
+    t = rf.read_table(lat, ("frame", "state"))
+    try:
+        return [FrameRow(int(f), None, s) for f, s in zip(t.text("frame"), t.text("state"))]
+    except ValueError as e:
+        raise BenchError(f"{lat}: {e}") from None
+
 
 
 def _renders(run_dir: Path) -> dict[int, tuple[float | None, float | None]]:

@@ -92,9 +92,9 @@ def _tum_poses(arr: np.ndarray, every: int = 10) -> list[np.ndarray]:
 def first_loop_timestamp(run_dir: Path) -> float | None:
     """Timestamp [s] of the first frame whose tracking result carried a LOOP pose update
     (``frames.csv``), None when there was none."""
-    df = rf.read_csv(run_dir / rf.FRAMES, ("timestamp", "pose_update"))
-    loops = df[df["pose_update"].astype(str) == "loop"]
-    return float(loops["timestamp"].iloc[0]) if len(loops) else None
+    df = rf.read_table(run_dir / rf.FRAMES, ("timestamp", "pose_update"))
+    at = [t for t, u in zip(df.num("timestamp"), df.text("pose_update")) if u == "loop"]
+    return float(at[0]) if at else None
 
 
 def _ate_before_loop(run_dir: Path, gt: np.ndarray, res: dict, notes: list[str]) -> None:
