@@ -23,6 +23,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command of ``argv`` (default ``sys.argv[1:]``) -> exit code. Called as the program
+    (``argv`` None), the objects left at the end are frozen for the interpreter's shutdown
+    (:func:`_freeze_for_exit`)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -34,7 +37,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench {args.command}: interrupted", file=sys.stderr)
         _exit_now_if_threads_busy(130)
         return 130
+    if argv is None:
+        _freeze_for_exit()
     return int(rc or 0)
+
+
+def _freeze_for_exit() -> None:
+    """The process is about to end: move every tracked object to the garbage collector's permanent
+    generation, so that the collections of the interpreter's shutdown skip the ~350k objects of
+    torch, its compiler stack and the evaluators (0.5 s of a small run's wall time). Only for the
+    program's own exit (an in-process caller, e.g. a test, keeps collecting its garbage); atexit
+    handlers and the flushing of files still run."""
+    import gc
+
+    gc.freeze()
 
 
 def _exit_now_if_threads_busy(code: int) -> None:
