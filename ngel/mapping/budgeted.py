@@ -53,12 +53,17 @@ class ScheduledMapperStats(MapperStats):
 
 
 def _warm_up() -> None:
-    """Pay one-time costs before the clock runs: the first optimizer of a process imports
-    ``torch._dynamo`` (measured 9-15 s on the shared 2-core machine), which would otherwise land on the
-    first keyframe's first iteration."""
+    """Pay one-time costs before the clock runs: one step of the mapping's Adam
+    (:class:`ngel.mapping.adam.Adam`; it no longer imports ``torch._dynamo`` as ``torch.optim``'s first
+    optimizer did, measured 9-15 s on the shared 2-core machine), so that its first use by a
+    keyframe's first iteration finds its kernels resolved."""
     import torch
 
-    torch.optim.Adam([torch.zeros(1, requires_grad=True)])
+    from ngel.mapping.adam import Adam
+
+    p = torch.zeros(1, requires_grad=True)
+    p.grad = torch.ones(1)
+    Adam([{"params": [p], "lr": 0.0}]).step()
 
 
 class BudgetedMapper:

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ngel.octree.features import grow_param_in_optimizer
+from ngel.octree.features import ParamOptimizer, grow_param_in_optimizer
 
 GAUGES = ("first", "mean")
 
@@ -55,7 +55,7 @@ class KeyframeExposure(nn.Module):
         self.weight = nn.Parameter(torch.zeros(0, 6, device=self.device))
         self.rows: dict[int, int] = {}  # keyframe id -> row of ``weight`` (keyframes in the sub-map)
 
-    def add(self, kf_id: int, opt: torch.optim.Optimizer | None = None) -> None:
+    def add(self, kf_id: int, opt: ParamOptimizer | None = None) -> None:
         """Give keyframe ``kf_id`` a row (identity correction); ``opt`` holding ``weight`` is padded."""
         if kf_id in self.rows:
             return

@@ -15,6 +15,7 @@ import torch
 
 from ngel.config import PRECISIONS, ConfigError, DecoderConfig, OctreeConfig, TrainConfig
 from ngel.geometry import se3
+from ngel.mapping.adam import Adam
 from ngel.mapping.decoders import Decoders
 from ngel.mapping.exposure import KeyframeExposure
 from ngel.mapping.keyframes import KeyframeStore, frame_points
@@ -51,7 +52,7 @@ class SubMapState:
         self.keyframes = KeyframeStore(self.device)
         self.gen = torch.Generator().manual_seed(seed)  # ray picks and sample jitter
         self.rng = np.random.default_rng(seed)  # keyframe windows
-        self.opt: torch.optim.Optimizer | None = None  # Adam, built by the first training step
+        self.opt: Adam | None = None  # built by the first training step (ngel.mapping.training.optimizer)
         self.decoders_fn = None  # torch.compile'd decoders (see compile())
         self.n_iters = 0
         self.loss_log: list[float] = []

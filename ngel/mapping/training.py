@@ -12,6 +12,7 @@ from typing import Callable
 import torch
 
 from ngel.mapping import field
+from ngel.mapping.adam import Adam
 from ngel.mapping.keyframes import RayBatch
 from ngel.mapping.losses import mapping_loss
 from ngel.mapping.renderer import render_samples, trace
@@ -24,19 +25,17 @@ SKIP_MAX_KEPT = 0.7  # sample skipping is used while at most this fraction of th
 SKIP_PROBE_EVERY = 10  # ... and the fraction is re-measured every this many iterations otherwise
 
 
-def optimizer(sm: SubMapState) -> torch.optim.Optimizer:
-    """The sub-map's Adam (fused where available), built on first use with the learning rates of
-    ``TrainConfig`` (features, decoders, exposure corrections) and kept in ``sm.opt``."""
+def optimizer(sm: SubMapState) -> Adam:
+    """The sub-map's Adam (:class:`ngel.mapping.adam.Adam`: the fused ``torch.optim.Adam`` update),
+    built on first use with the learning rates of ``TrainConfig`` (features, decoders, exposure
+    corrections) and kept in ``sm.opt``."""
     if sm.opt is None:
         tc = sm.train_cfg
-        kw = {}
-        if "fused" in torch.optim.Adam.__init__.__code__.co_varnames:
-            kw["fused"] = True
         groups = [{"params": [sm.features.weight], "lr": tc.lr_features},
                   {"params": list(sm.decoders.parameters()), "lr": tc.lr_decoder}]
         if sm.exposure is not None:
             groups.append({"params": [sm.exposure.weight], "lr": tc.lr_exposure})
-        sm.opt = torch.optim.Adam(groups, **kw)
+        sm.opt = Adam(groups)
     return sm.opt
 
 

@@ -24,6 +24,8 @@ typedef float v8 __attribute__((vector_size(32)));  // GCC vector extension (AVX
 inline v8 ld8(const float* p) { v8 r; __builtin_memcpy(&r, p, sizeof(r)); return r; }
 inline void st8(float* p, v8 v) { __builtin_memcpy(p, &v, sizeof(v)); }
 inline v8 relu8(v8 v) { const v8 z = {}; return v > z ? v : z; }
+inline v8 bcast(float x) { return v8{x, x, x, x, x, x, x, x}; }  // one vbroadcastss (v8{} + x would add 0 first)
+inline float min_f(float a, float b) { return a < b ? a : b; }  // std::fmin for a not NaN (a NaN gives b, as fmin): inlined
 
 inline void copy_row(float* dst, const float* src, int n) {  // n floats (whole vectors where n % 8 == 0)
   if (n % 8 == 0) {
@@ -54,7 +56,7 @@ inline void layer_fixed(int S, int in, int ldx, const float* x, const float* wt,
       for (int q = 0; q < NV; ++q) w[q] = ld8(wi + 8 * q);
 #pragma GCC unroll 16
       for (int p = 0; p < P; ++p) {
-        const v8 u = v8{} + x0[p * ldx + i];
+        const v8 u = bcast(x0[p * ldx + i]);
 #pragma GCC unroll 16
         for (int q = 0; q < NV; ++q) a[p][q] += u * w[q];
       }
@@ -70,7 +72,7 @@ inline void layer_fixed(int S, int in, int ldx, const float* x, const float* wt,
     for (int q = 0; q < NV; ++q) a0[q] = ld8(b + 8 * q);
     const float* x0 = x + s * ldx;
     for (int i = 0; i < in; ++i) {
-      const v8 u0 = v8{} + x0[i];
+      const v8 u0 = bcast(x0[i]);
       const float* wi = wt + i * O;
 #pragma GCC unroll 16
       for (int q = 0; q < NV; ++q) a0[q] += u0 * ld8(wi + 8 * q);
@@ -172,6 +174,17 @@ struct Feat {
   const int64_t* rows;     // (N_vox, 8 * n_levels)
   const float* sub;        // (N_vox, n_levels, 3)
 };
+
+// cache prefetches (no effect on results): voxel v's corner-row entries, and the feature rows
+// (of `table`: the features or their gradient, both (N_corners, dim)) its corners name
+inline void prefetch_rows(const Feat& f, int64_t v) {
+  const int64_t* rows = f.rows + v * 8 * f.n_levels;
+  for (int c = 0; c < 8 * f.n_levels; c += 8) __builtin_prefetch(rows + c);
+}
+inline void prefetch_corners(const Feat& f, int64_t v, const float* table) {
+  const int64_t* rows = f.rows + v * 8 * f.n_levels;
+  for (int c = 0; c < 8 * f.n_levels; ++c) __builtin_prefetch(table + rows[c] * f.dim);
+}
 
 // D = 8: one corner feature row is one v8; the voxel's 8 corners stay in registers
 inline void interp8(const Feat& f, int64_t v, int S, const float* ux, const float* uy, const float* uz, float* z) {
@@ -313,7 +326,7 @@ void ngel_occupancy_stop(const FeatArgs* fa, const MlpArgs* ma, int64_t H, int64
     for (int64_t k = 0; k < K; ++k) {
       const float oo = sigmoid(o[k]);
       occ[h * K + k] = oo;
-      log_t += (double)std::log1p(-std::fmin(oo, clamp_hi));
+      log_t += (double)std::log1p(-min_f(oo, clamp_hi));
     }
   }
 }
@@ -362,7 +375,7 @@ void ngel_render(const TreeArgs* ta, const FeatArgs* fa, const MlpArgs* occ_a, c
       for (int k = 0; k < K; ++k) {
         const float oo = sigmoid(oc[k]);
         const float w = (float)trans * oo;
-        trans *= 1.0 - (double)std::fmin(oo, clamp_hi);
+        trans *= 1.0 - (double)min_f(oo, clamp_hi);
         dep += w * ts[k];
         ac += w;
         vs += oo * (1 - oo);
@@ -425,7 +438,7 @@ inline void outer_fixed(int B, int o, int ldg, const float* g, const float* x, i
       for (int r = 0; r < JB; ++r) {
         const float gj = g[b * ldg + j + r];
         sb[r] += gj;
-        const v8 gv = v8{} + gj;
+        const v8 gv = bcast(gj);
 #pragma GCC unroll 16
         for (int q = 0; q < NV; ++q) a[r][q] += gv * xv[q];
       }
@@ -631,14 +644,18 @@ int64_t ngel_train_fwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* 
   const bool keep_all = !(eps > 0);
   const double t_min = keep_all ? -1.0 : (double)eps;  // a ray stops once T <= t_min
   const float clamp_hi = (float)(1.0 - 1e-6);
-  alignas(64) static thread_local float z[kMaxBlock * kMaxWidth];
-  alignas(64) static thread_local float buf[16][kMaxBlock * kMaxWidth];
+  alignas(64) static thread_local float z_tls[kMaxBlock * kMaxWidth];
+  alignas(64) static thread_local float buf_tls[16][kMaxBlock * kMaxWidth];
+  float* const z = z_tls;  // the thread-local addresses looked up once (each use would call __tls_get_addr)
+  float (*const buf)[kMaxBlock * kMaxWidth] = buf_tls;
   float o[kMaxBlock * 8];
   int64_t nk = 0;
   double tr = 1.0;  // transmittance, a running product in double
   for (int64_t h = 0; h < H; ++h) {
     if (h == 0 || hit_ray[h] != hit_ray[h - 1]) tr = 1.0;
     const int64_t r = hit_ray[h];
+    if (h + 2 < H) prefetch_rows(f, voxel[h + 2]);
+    if (h + 1 < H) prefetch_corners(f, voxel[h + 1], f.weight);
     if (tr <= t_min) {
       for (int64_t k = 0; k < K; ++k) { occ_all[h * K + k] = 0.f; tr_all[h * K + k] = (float)tr; }
       continue;
@@ -653,7 +670,7 @@ int64_t ngel_train_fwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* 
       const float w = T * oo;
       occ_all[s] = oo;
       tr_all[s] = T;
-      tr *= 1.0 - (double)std::fmin(oo, clamp_hi);
+      tr *= 1.0 - (double)min_f(oo, clamp_hi);
       depth[r] += w * t[s];
       acc[r] += w;
       var_sum[r] += oo * (1 - oo);
@@ -743,6 +760,12 @@ void ngel_train_bwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* col
   for (int64_t s0 = 0; s0 < nk; s0 += kB) {
     const int B = (int)(nk - s0 < kB ? nk - s0 : kB);
     const float* zb = k_z + s0 * D;
+    int64_t prev = -1;
+    for (int b = 0; b < B; ++b) {  // the block's gradient rows, fetched while the MLPs run
+      const int64_t h = k_idx[s0 + b] / K;
+      if (h != prev) prefetch_corners(f, voxel[h], g_feat);
+      prev = h;
+    }
     for (int l = 0; l + 1 < mo.n_layers; ++l) act_o[l] = k_ao + cap * off_o[l] + s0 * mo.dims[l + 1];
     for (int l = 0; l + 1 < mc.n_layers; ++l) act_c[l] = k_ac + cap * off_c[l] + s0 * mc.dims[l + 1];
     mlp_backward_stored(mo, B, zb, act_o, g_o + s0, gp_occ, gz);

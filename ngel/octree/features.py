@@ -15,6 +15,8 @@ voxel with one batched matmul: ``z = W^T @ F_corners`` with corner-major ``W (H,
 """
 from __future__ import annotations
 
+from typing import Any, MutableMapping, Protocol
+
 import torch
 from torch import nn
 
@@ -114,7 +116,18 @@ def merge_sorted(codes: torch.Tensor, rows: torch.Tensor, new_codes: torch.Tenso
     return out_c, out_r
 
 
-def grow_param_in_optimizer(opt: torch.optim.Optimizer | None, old: nn.Parameter, new: nn.Parameter) -> None:
+class ParamOptimizer(Protocol):
+    """What :func:`grow_param_in_optimizer` needs of an optimiser: ``torch.optim.Optimizer`` or
+    :class:`ngel.mapping.adam.Adam` (groups of parameters, per-parameter state tensors)."""
+
+    @property
+    def param_groups(self) -> list[dict[str, Any]]: ...
+
+    @property
+    def state(self) -> MutableMapping[Any, Any]: ...
+
+
+def grow_param_in_optimizer(opt: ParamOptimizer | None, old: nn.Parameter, new: nn.Parameter) -> None:
     """Swap ``old`` for ``new`` (same trailing shape, more leading rows) in ``opt``, padding the
     per-parameter state tensors of matching leading size with zeros (Adam moments); scalar state
     (``step``) is kept."""
@@ -169,7 +182,7 @@ class CornerFeatures(nn.Module):
         corners = c[:, None, :] + CORNER_OFFSETS.to(c.device)  # (N_l, 8, 3)
         return morton_encode(corners)
 
-    def grow(self, octree: Octree, opt: torch.optim.Optimizer | None = None) -> int:
+    def grow(self, octree: Octree, opt: ParamOptimizer | None = None) -> int:
         """Append rows for corners of new voxels (existing rows untouched) and rebuild the voxel
         caches. ``opt``: optimiser holding ``weight`` (its state is padded). Returns rows added."""
         if octree.version == self.cache_version:
