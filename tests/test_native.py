@@ -1,4 +1,4 @@
-"""The native kernels (ngel/native) against their torch references: traversal bit-identical,
+"""The native kernels (ngel/native) against their torch references: traversal and Morton codes bit-identical,
 occupancy / training decode (values and gradients) and whole-ray rendering within float rounding,
 early termination within its stated bound, and the torch fallback when the library is off."""
 import numpy as np
@@ -14,6 +14,20 @@ from tests.planes import K, make_submap, pose
 
 pytestmark = [pytest.mark.usefixtures("one_thread"),
               pytest.mark.skipif(not native.available(), reason="native library not built (no g++)")]
+
+
+def test_morton_codes_are_the_torch_integers():
+    from ngel.octree import morton
+
+    g = torch.Generator().manual_seed(3)
+    xyz = torch.randint(0, morton.MAX_COORD, (40, 25, 3), generator=g)  # 1000 codes: native (>= NATIVE_MIN)
+    xyz[0, 0] = morton.MAX_COORD - 1
+    ref = morton._spread3(xyz[..., 0]) | (morton._spread3(xyz[..., 1]) << 1) | (morton._spread3(xyz[..., 2]) << 2)
+    code = morton.morton_encode(xyz)
+    assert code.shape == (40, 25) and torch.equal(code, ref) and int(code[0, 0]) == 2 ** 63 - 1  # all 63 bits
+    dec = morton.morton_decode(code)
+    assert dec.shape == (40, 25, 3) and torch.equal(dec, xyz)
+    assert torch.equal(morton.morton_decode(code[:2, :3]), xyz[:2, :3])  # below NATIVE_MIN: the torch ops
 
 
 @pytest.mark.parametrize("start_nodes", [1, 64, 10**6])

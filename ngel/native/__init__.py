@@ -13,7 +13,8 @@ Kernels (float32, metres, sub-map frame; see :mod:`ngel.native.ops` for the tens
 ``ngel_occupancy`` (trilinear multi-level interpolation + occupancy MLP per sample, no grad),
 ``ngel_render`` (whole-ray rendering with early termination, no grad), ``ngel_decode_fwd/bwd``
 (interpolation + both MLPs per sample, with gradients) and ``ngel_train_fwd/bwd`` (the whole
-training render with weight-based sample skipping, forward and backward, fused per ray).
+training render with weight-based sample skipping, forward and backward, fused per ray) and
+``ngel_morton_encode/decode`` (the codes of :mod:`ngel.octree.morton`, integer-exact).
 """
 from __future__ import annotations
 
@@ -128,6 +129,9 @@ def _declare(cdll: ctypes.CDLL) -> None:
     cdll.ngel_train_fwd.argtypes = [vp, vp, vp, i64, i64, vp, vp, vp, vp, f32, i64] + [vp] * 13
     cdll.ngel_train_bwd.restype = None
     cdll.ngel_train_bwd.argtypes = [vp, vp, vp, i64, i64, vp, vp, vp, vp, vp, vp, i64, i64] + [vp] * 12
+    for name in ("ngel_morton_encode", "ngel_morton_decode"):
+        getattr(cdll, name).restype = None
+        getattr(cdll, name).argtypes = [i64, vp, vp]
 
 
 def main() -> int:

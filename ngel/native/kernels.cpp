@@ -36,50 +36,52 @@ inline void copy_row(float* dst, const float* src, int n) {  // n floats (whole 
 }
 
 
-// y (S, 8 NV) = relu?(x (S, in) @ wt (in, 8 NV) + b), P samples at a time (P * NV accumulators,
-// kept in registers: independent FMA chains hide the latency)
+// y (P, 8 NV) = relu?(x (P, in) @ wt (in, 8 NV) + b) for P samples (P * NV accumulators in
+// registers: independent FMA chains hide the latency); each output is b + sum_i x_i w_i in order i
+template <int NV, int P>
+inline void layer_rows(int in, int ldx, const float* x0, const float* wt, const float* b, float* y, bool relu) {
+  constexpr int O = 8 * NV;
+  v8 a[P][NV];
+#pragma GCC unroll 16
+  for (int p = 0; p < P; ++p)
+#pragma GCC unroll 16
+    for (int q = 0; q < NV; ++q) a[p][q] = ld8(b + 8 * q);
+  for (int i = 0; i < in; ++i) {
+    const float* wi = wt + i * O;
+    v8 w[NV];
+#pragma GCC unroll 16
+    for (int q = 0; q < NV; ++q) w[q] = ld8(wi + 8 * q);
+#pragma GCC unroll 16
+    for (int p = 0; p < P; ++p) {
+      const v8 u = bcast(x0[p * ldx + i]);
+#pragma GCC unroll 16
+      for (int q = 0; q < NV; ++q) a[p][q] += u * w[q];
+    }
+  }
+#pragma GCC unroll 16
+  for (int p = 0; p < P; ++p)
+#pragma GCC unroll 16
+    for (int q = 0; q < NV; ++q) st8(y + p * O + 8 * q, relu ? relu8(a[p][q]) : a[p][q]);
+}
+
+// y (S, 8 NV) = relu?(x (S, in) @ wt (in, 8 NV) + b), P samples at a time, the rest one by one
 template <int NV, int P>
 inline void layer_fixed(int S, int in, int ldx, const float* x, const float* wt, const float* b, float* y, bool relu) {
   constexpr int O = 8 * NV;
   int s = 0;
-  for (; s + P <= S; s += P) {
-    v8 a[P][NV];
-#pragma GCC unroll 16
-    for (int p = 0; p < P; ++p)
-#pragma GCC unroll 16
-      for (int q = 0; q < NV; ++q) a[p][q] = ld8(b + 8 * q);
-    const float* x0 = x + s * ldx;
-    for (int i = 0; i < in; ++i) {
-      const float* wi = wt + i * O;
-      v8 w[NV];
-#pragma GCC unroll 16
-      for (int q = 0; q < NV; ++q) w[q] = ld8(wi + 8 * q);
-#pragma GCC unroll 16
-      for (int p = 0; p < P; ++p) {
-        const v8 u = bcast(x0[p * ldx + i]);
-#pragma GCC unroll 16
-        for (int q = 0; q < NV; ++q) a[p][q] += u * w[q];
-      }
-    }
-#pragma GCC unroll 16
-    for (int p = 0; p < P; ++p)
-#pragma GCC unroll 16
-      for (int q = 0; q < NV; ++q) st8(y + (s + p) * O + 8 * q, relu ? relu8(a[p][q]) : a[p][q]);
-  }
-  for (; s < S; ++s) {
-    v8 a0[NV];
-#pragma GCC unroll 16
-    for (int q = 0; q < NV; ++q) a0[q] = ld8(b + 8 * q);
-    const float* x0 = x + s * ldx;
-    for (int i = 0; i < in; ++i) {
-      const v8 u0 = bcast(x0[i]);
-      const float* wi = wt + i * O;
-#pragma GCC unroll 16
-      for (int q = 0; q < NV; ++q) a0[q] += u0 * ld8(wi + 8 * q);
-    }
-#pragma GCC unroll 16
-    for (int q = 0; q < NV; ++q) st8(y + s * O + 8 * q, relu ? relu8(a0[q]) : a0[q]);
-  }
+  for (; s + P <= S; s += P) layer_rows<NV, P>(in, ldx, x + s * ldx, wt, b, y + s * O, relu);
+  for (; s < S; ++s) layer_rows<NV, 1>(in, ldx, x + s * ldx, wt, b, y + s * O, relu);
+}
+
+// 32 outputs (NV = 4): blocks of 3 samples (12 chains: the 4-cycle FMA latency is not the bound,
+// as it is with 8), the rest in blocks of 2 (S = 3k + 1 as 3(k - 1) + 2 + 2), so no sample runs alone
+inline void layer_32(int S, int in, int ldx, const float* x, const float* wt, const float* b, float* y, bool relu) {
+  int n3 = S / 3;
+  if (S % 3 == 1 && n3 > 0) --n3;
+  int s = 0;
+  for (int j = 0; j < n3; ++j, s += 3) layer_rows<4, 3>(in, ldx, x + s * ldx, wt, b, y + s * 32, relu);
+  for (; s + 2 <= S; s += 2) layer_rows<4, 2>(in, ldx, x + s * ldx, wt, b, y + s * 32, relu);
+  if (s < S) layer_rows<4, 1>(in, ldx, x + s * ldx, wt, b, y + s * 32, relu);
 }
 
 inline float hsum8(v8 v) {
@@ -142,7 +144,7 @@ inline void layer_generic(int S, int in, int ldx, int out, const float* x, const
 inline void layer(int S, int in, int o, const float* x, const float* wt, const float* w, const float* b, float* y, bool relu,
                   int ldx = 0) {
   if (ldx == 0) ldx = in;  // x rows: ldx floats apart (the first layer reads a slice of z)
-  if (o == 32) layer_fixed<4, 2>(S, in, ldx, x, wt, b, y, relu);
+  if (o == 32) layer_32(S, in, ldx, x, wt, b, y, relu);
   else if (o == 64) layer_fixed<8, 1>(S, in, ldx, x, wt, b, y, relu);
   else if (o == 16) layer_fixed<2, 4>(S, in, ldx, x, wt, b, y, relu);
   else if (o == 8) layer_fixed<1, 8>(S, in, ldx, x, wt, b, y, relu);

@@ -70,3 +70,51 @@ bool cursor_next(const Tree& tr, RayCursor& c, int64_t* voxel, float* t_in, floa
   }
   return false;
 }
+
+// ---------------------------------------------------------------------------- Morton codes
+// The codes of ngel.octree.morton (x in the lowest bit, 21 bits per axis), integer-exact.
+namespace {
+
+inline uint64_t spread3(uint64_t v) {
+  v &= 0x1FFFFFull;
+  v = (v | (v << 32)) & 0x1F00000000FFFFull;
+  v = (v | (v << 16)) & 0x1F0000FF0000FFull;
+  v = (v | (v << 8)) & 0x100F00F00F00F00Full;
+  v = (v | (v << 4)) & 0x10C30C30C30C30C3ull;
+  v = (v | (v << 2)) & 0x1249249249249249ull;
+  return v;
+}
+
+inline uint64_t compact3(uint64_t v) {
+  v &= 0x1249249249249249ull;
+  v = (v | (v >> 2)) & 0x10C30C30C30C30C3ull;
+  v = (v | (v >> 4)) & 0x100F00F00F00F00Full;
+  v = (v | (v >> 8)) & 0x1F0000FF0000FFull;
+  v = (v | (v >> 16)) & 0x1F00000000FFFFull;
+  v = (v | (v >> 32)) & 0x1FFFFFull;
+  return v;
+}
+
+}  // namespace
+
+extern "C" {
+
+// codes (n,) of integer coordinates xyz (n, 3)
+void ngel_morton_encode(int64_t n, const int64_t* xyz, int64_t* code) {
+  for (int64_t i = 0; i < n; ++i) {
+    const uint64_t* p = reinterpret_cast<const uint64_t*>(xyz + 3 * i);
+    code[i] = (int64_t)(spread3(p[0]) | (spread3(p[1]) << 1) | (spread3(p[2]) << 2));
+  }
+}
+
+// integer coordinates xyz (n, 3) of codes (n,)
+void ngel_morton_decode(int64_t n, const int64_t* code, int64_t* xyz) {
+  for (int64_t i = 0; i < n; ++i) {
+    const uint64_t c = (uint64_t)code[i];
+    xyz[3 * i] = (int64_t)compact3(c);
+    xyz[3 * i + 1] = (int64_t)compact3(c >> 1);
+    xyz[3 * i + 2] = (int64_t)compact3(c >> 2);
+  }
+}
+
+}  // extern "C"
