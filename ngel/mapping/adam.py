@@ -1,8 +1,9 @@
 """Adam for the sub-map's parameter groups: the update of ``torch.optim.Adam(fused=True)`` (the same
 ATen kernel, ``torch._fused_adam_``, called with the same arguments: bit-identical parameters and
 moments), without ``torch.optim``'s per-step Python layer (hooks, grouping by device, profiler
-records: about 0.4 ms of a 15 ms mapping iteration at M = 1000, one thread) and without its first
-construction in a process, which imports ``torch._dynamo`` (1-15 s measured).
+records: 0.74 -> 0.30 ms of a 14-16 ms mapping iteration at M = 1000, one thread, torch.profiler) and
+without its first construction in a process, which imports ``torch._dynamo`` (a first iteration
+1.6 s against 36 ms; 9-15 s were measured on the loaded 2-core machine).
 
 The shape ``torch.optim`` code relies on is kept: ``param_groups`` (dicts with ``params`` and
 ``lr``; a caller may change ``lr`` between steps) and ``state`` (parameter -> ``step`` (0-d float32),

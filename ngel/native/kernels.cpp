@@ -404,7 +404,9 @@ void ngel_render(const TreeArgs* ta, const FeatArgs* fa, const MlpArgs* occ_a, c
 // ---------------------------------------------------------------------------- training decode
 namespace {
 
-constexpr int kB = 16;  // samples per block in the training kernels
+constexpr int kB = 32;  // samples per block in the training kernels (32: half the weight-gradient loads and
+                        // stores of 16; ~2 % of an iteration at M = 1000, one thread)
+constexpr int kBiasChunk = 16;  // bias gradients are summed in chunks of this many samples
 alignas(64) const float kZeros[kMaxWidth] = {};
 
 // forward of a block of B samples keeping every layer's output: acts + l * kB * kMaxWidth is (B, dims[l+1])
@@ -418,7 +420,9 @@ inline void mlp_forward_keep(const Mlp& m, int B, const float* x, float* acts) {
   }
 }
 
-// gW (o, 8 NV) += sum_b g (B, o)[b, j] x (B, 8 NV)[b]; JB rows of gW stay in registers
+// gW (o, 8 NV) += sum_b g (B, o)[b, j] x (B, 8 NV)[b]; JB rows of gW stay in registers. gb (o) +=
+// sum_b g[b, j], summed per kBiasChunk samples (the rounding of the blocks of 16 samples of earlier
+// versions, whatever kB is)
 template <int NV, int JB>
 inline void outer_fixed(int B, int o, int ldg, const float* g, const float* x, int ldx, float* gW, float* gb) {
   constexpr int I = 8 * NV;
@@ -432,25 +436,28 @@ inline void outer_fixed(int B, int o, int ldg, const float* g, const float* x, i
 #pragma GCC unroll 16
       for (int q = 0; q < NV; ++q) a[r][q] = ld8(gW + (j + r) * I + 8 * q);
     }
-    for (int b = 0; b < B; ++b) {
-      v8 xv[NV];
+    for (int b0 = 0; b0 < B; b0 += kBiasChunk) {
+      const int b1 = B - b0 < kBiasChunk ? B : b0 + kBiasChunk;
+      for (int b = b0; b < b1; ++b) {
+        v8 xv[NV];
 #pragma GCC unroll 16
-      for (int q = 0; q < NV; ++q) xv[q] = ld8(x + b * ldx + 8 * q);
+        for (int q = 0; q < NV; ++q) xv[q] = ld8(x + b * ldx + 8 * q);
 #pragma GCC unroll 16
-      for (int r = 0; r < JB; ++r) {
-        const float gj = g[b * ldg + j + r];
-        sb[r] += gj;
-        const v8 gv = bcast(gj);
+        for (int r = 0; r < JB; ++r) {
+          const float gj = g[b * ldg + j + r];
+          sb[r] += gj;
+          const v8 gv = bcast(gj);
 #pragma GCC unroll 16
-        for (int q = 0; q < NV; ++q) a[r][q] += gv * xv[q];
+          for (int q = 0; q < NV; ++q) a[r][q] += gv * xv[q];
+        }
       }
+#pragma GCC unroll 16
+      for (int r = 0; r < JB; ++r) { gb[j + r] += sb[r]; sb[r] = 0.f; }
     }
 #pragma GCC unroll 16
-    for (int r = 0; r < JB; ++r) {
+    for (int r = 0; r < JB; ++r)
 #pragma GCC unroll 16
       for (int q = 0; q < NV; ++q) st8(gW + (j + r) * I + 8 * q, a[r][q]);
-      gb[j + r] += sb[r];
-    }
   }
   if (JB > 1 && j < o) outer_fixed<NV, 1>(B, o - j, ldg, g + j, x, ldx, gW + j * I, gb + j);
 }
