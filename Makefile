@@ -14,12 +14,12 @@ BENCH := $(BIN)/bench
 # modules a run imports are compiled once after install instead, with PYTHONDONTWRITEBYTECODE lifted for that
 # one import (machines that set it would otherwise recompile them in every process).
 PIP := $(BIN)/pip install -q --no-compile
-# The list is what a run imports: torch._dynamo is imported by torch.optim's first optimiser (with
-# sympy & co., ~900 modules: 3.4 s of every run when not compiled), scipy.ndimage by the 7-Scenes colour
-# registration, SSIM, marching cubes, evo's metrics and pyarrow's pandas glue by the evaluation
-# (skimage loads its submodules lazily: named by their module); the project's own modules are compiled
+# The list is what a run imports (no torch._dynamo: the mapper's own Adam, ngel/mapping/adam.py, does not
+# import it as torch.optim's first optimiser did, ~900 modules with sympy), scipy.ndimage by the 7-Scenes colour
+# registration, SSIM, marching cubes and evo's metrics by the evaluation, pandas and its pyarrow glue by
+# `bench report` and the tables (skimage loads its submodules lazily: named by their module); the project's own modules are compiled
 # whole (compileall, 124 files).
-WARM_IMPORTS := torch torch._dynamo numpy scipy scipy.ndimage cv2 open3d skimage skimage.metrics._structural_similarity \
+WARM_IMPORTS := torch numpy scipy scipy.ndimage cv2 open3d skimage skimage.metrics._structural_similarity \
                 skimage.measure._marching_cubes_lewiner pandas pyarrow.pandas_compat matplotlib yaml rich tqdm \
                 colorama evo.core.trajectory evo.core.metrics evo.core.sync \
                 ngel.slam bench.cli bench.runner bench.eval.evaluate bench.figures
