@@ -24,8 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command of ``argv`` (default ``sys.argv[1:]``) -> exit code. Called as the program
-    (``argv`` None), the garbage collector runs less often (:func:`_collect_less`) and the objects
-    left at the end are frozen for the interpreter's shutdown (:func:`_freeze_for_exit`)."""
+    (``argv`` None), the garbage collector runs less often (:func:`_collect_less`)."""
     if argv is None:
         _collect_less()
     parser = build_parser()
@@ -39,8 +38,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench {args.command}: interrupted", file=sys.stderr)
         _exit_now_if_threads_busy(130)
         return 130
-    if argv is None:
-        _freeze_for_exit()
     return int(rc or 0)
 
 
@@ -49,24 +46,13 @@ GC_THRESHOLDS = (50_000, 20, 10)  # Python's default: (700, 10, 10)
 
 def _collect_less() -> None:
     """The program's collector thresholds (:data:`GC_THRESHOLDS`): a young collection every 50k
-    allocations instead of 700. Importing torch, its compiler stack (torch.optim's first optimiser)
-    and the evaluators allocates ~350k long-lived objects, and at the default each import wave set off
+    allocations instead of 700. Importing torch, its compiler stack (then still imported by torch.optim's
+    first optimiser) and the evaluators allocates ~350k long-lived objects, and at the default each import wave set off
     full collections over all of them: 0.55 s of a small 7-Scenes run (callback-timed, load ~3.5),
     0.1 s with these thresholds. Only the program's own process (not an in-process caller)."""
     import gc
 
     gc.set_threshold(*GC_THRESHOLDS)
-
-
-def _freeze_for_exit() -> None:
-    """The process is about to end: move every tracked object to the garbage collector's permanent
-    generation, so that the collections of the interpreter's shutdown skip the ~350k objects of
-    torch, its compiler stack and the evaluators (0.5 s of a small run's wall time). Only for the
-    program's own exit (an in-process caller, e.g. a test, keeps collecting its garbage); atexit
-    handlers and the flushing of files still run."""
-    import gc
-
-    gc.freeze()
 
 
 def _exit_now_if_threads_busy(code: int) -> None:
