@@ -89,3 +89,51 @@ def test_merge_sorted_equals_sorting_the_concatenation():
     assert torch.equal(c, cat_c[order]) and torch.equal(r, cat_r[order])
     c0, r0 = merge_sorted(old[:0], r_old[:0], new, r_new)  # into an empty table
     assert torch.equal(c0, new) and torch.equal(r0, r_new)
+
+
+def test_extend_rows_reuses_spare_rows_and_equals_the_concatenation():
+    from ngel.octree.features import extend_rows
+
+    t = torch.arange(12.0).reshape(4, 3)
+    a = extend_rows(t, 6, spare=0.5)  # a new buffer of 9 rows
+    assert torch.equal(a, torch.cat([t, torch.zeros(2, 3)])) and a.is_contiguous()
+    a[4:].fill_(7.0)
+    b = extend_rows(a, 9, spare=0.5)  # fits: same storage, a's rows not copied
+    assert b.data_ptr() == a.data_ptr() and torch.equal(b[:6], a) and torch.equal(b[6:], torch.zeros(3, 3))
+    c = extend_rows(b, 10, spare=0.5)  # does not fit: a new buffer
+    assert c.data_ptr() != b.data_ptr() and torch.equal(c[:9], b) and not c[9:].any()
+    assert torch.equal(extend_rows(t, 6), torch.cat([t, torch.zeros(2, 3)]))  # spare 0: an exact copy
+    assert torch.equal(extend_rows(torch.zeros(0, 3), 2, spare=0.5), torch.zeros(2, 3))
+
+
+def test_growth_into_spare_rows_is_bit_identical_to_exact_copies():
+    """Growth + Adam steps on a table with spare rows give the same parameters, moments and
+    memory_bytes as exact-size copies (spare = 0), and the parameter is a view of fewer rows than
+    its buffer."""
+    from ngel.mapping.adam import Adam
+
+    g = torch.Generator().manual_seed(1)
+    runs = []
+    for spare in (0.0, 0.5):
+        oc = Octree(bound=0.64, voxel_size=0.04)
+        feats = CornerFeatures(n_levels=2, feature_dim=4, seed=3, spare=spare)
+        opt = Adam([{"params": [], "lr": 1e-2}])
+        g.manual_seed(1)
+        ptrs = []
+        for step in range(6):
+            oc.insert((torch.rand(40, 3, generator=g) - 0.5) * 0.6)
+            if not opt.param_groups[0]["params"]:
+                feats.grow(oc)
+                opt.param_groups[0]["params"] = [feats.weight]
+            else:
+                feats.grow(oc, opt)
+            ptrs.append(feats.weight.data_ptr())
+            feats.weight.grad = torch.randn(feats.weight.shape, generator=g)
+            opt.step()
+        st = opt.state[feats.weight]
+        runs.append((feats.weight.detach().clone(), st["exp_avg"].clone(), st["exp_avg_sq"].clone(), feats.memory_bytes(),
+                     ptrs, feats.weight.untyped_storage().nbytes()))
+    (w0, m0, v0, b0, _, _), (w1, m1, v1, b1, ptrs, nbytes) = runs
+    assert torch.equal(w0, w1) and torch.equal(m0, m1) and torch.equal(v0, v1) and b0 == b1
+    assert len(set(ptrs)) < len(ptrs)  # some growth appended into spare rows
+    assert nbytes > w1.numel() * w1.element_size()  # the buffer holds spare rows; memory_bytes counts the used ones

@@ -59,3 +59,45 @@ def test_points_follow_the_pose_and_respect_the_cap():
     st[10].rel = T
     np.testing.assert_allclose(st.points(10, 0)[:, 2], PLANE_Z, atol=1e-5)  # a translation along x keeps the plane
     np.testing.assert_allclose(st.points(10, 0)[:, 0] - 0.5, frame_points(fr, pose(), 0)[:, 0], atol=1e-5)
+
+
+def _rays_reference(st, kfs, which, local):
+    """The per-keyframe loop the store used before (one masked gather per keyframe and kind)."""
+    n = which.numel()
+    dirs, rgb, depth = torch.empty(n, 3), torch.empty(n, 3, dtype=torch.uint8), torch.empty(n)
+    for j, k in enumerate(kfs):
+        m = torch.nonzero(which == j).squeeze(1)
+        li = local[m]
+        dirs[m] = k.dirs_cam[li]
+        rgb[m] = k.rgb[k.valid[li]]
+        depth[m] = k.depth[k.valid[li]]
+    return dirs, rgb.float() / 255.0, depth
+
+
+def test_rays_at_equals_the_per_keyframe_gathers():
+    """Bit-identical to a per-keyframe loop, with two cameras, a keyframe that draws no ray and no ray at all."""
+    from dataclasses import replace
+
+    from tests.planes import K
+
+    st = _store(3)
+    c2w = pose(0.1, 0.0, 0.0)
+    K2 = replace(K, fx=K.fx * 1.1)
+    fr = plane_frame(5, c2w)
+    st.add(20, replace(fr, intrinsics=K2), c2w)
+    assert st[20].grid is not st[10].grid and st[11].grid is st[10].grid
+    ids = [10, 11, 12, 20]
+    kfs = [st[i] for i in ids]
+    g = torch.Generator().manual_seed(0)
+    for cams in (ids, ids[:3]):
+        ks = [st[i] for i in cams]
+        which = torch.randint(0, len(cams), (700,), generator=g)
+        which[which == 1] = 0  # keyframe 11 draws no ray
+        local = torch.stack([torch.randint(0, ks[int(w)].valid.numel(), (), generator=g) for w in which])
+        b = st.rays_at(cams, ks, which, local)
+        dirs, rgb, depth = _rays_reference(st, ks, which, local)
+        R = torch.stack([torch.from_numpy(k.rel[:3, :3]).float() for k in ks])
+        assert torch.equal(b.dirs, torch.bmm(R[which], dirs[:, :, None]).squeeze(-1))
+        assert torch.equal(b.rgb, rgb) and torch.equal(b.depth, depth) and torch.equal(b.pix, local)
+    e = st.rays_at(ids, kfs, torch.zeros(0, dtype=torch.long), torch.zeros(0, dtype=torch.long))
+    assert e.dirs.shape == (0, 3) and e.rgb.shape == (0, 3) and e.depth.shape == (0,)

@@ -3,8 +3,9 @@ poses in the sub-map frame and the training rays drawn from a window of them.
 
 Frames: a stored pose ``rel`` is ``T_anchor^-1 T_kf`` (camera-to-sub-map, float64, metres), so
 moving the sub-map's anchor moves every keyframe with it. Images are kept flat on the map's
-device: rgb uint8, depth float32 metres, and the camera-frame directions (unit z) of the
-valid-depth pixels, which is all ray sampling needs.
+device: rgb uint8, depth float32 metres, the flat indices of the valid-depth pixels and a
+reference to the per-intrinsics grid of camera-frame directions (unit z, shared by every keyframe
+of the same camera, :func:`image_dirs`), which is all ray sampling needs.
 """
 from __future__ import annotations
 
@@ -25,9 +26,14 @@ class StoredKeyframe:
     rgb: torch.Tensor  # (H*W, 3) uint8
     depth: torch.Tensor  # (H*W,) float32 metres
     valid: torch.Tensor  # (Nv,) int64 flat indices of valid-depth pixels
-    dirs_cam: torch.Tensor  # (Nv, 3) float32 camera-frame ray directions (unit z) of valid pixels
+    grid: torch.Tensor  # (H*W, 3) float32 camera-frame directions (unit z) of every pixel, shared (read-only)
     rel: np.ndarray  # (4, 4) float64, T_anchor^-1 T_kf
     K: Intrinsics
+
+    @property
+    def dirs_cam(self) -> torch.Tensor:
+        """(Nv, 3) float32 camera-frame directions (unit z) of the valid pixels (a new tensor)."""
+        return self.grid.index_select(0, self.valid)
 
 
 @dataclass(frozen=True)
@@ -70,6 +76,7 @@ class KeyframeStore:
     def __init__(self, device: torch.device) -> None:
         self.device = device
         self._kfs: dict[int, StoredKeyframe] = {}
+        self._grids: dict[tuple[Intrinsics, int, int], torch.Tensor] = {}  # image_dirs on the device
         self.errors = TileErrors()  # per-tile training errors (error-weighted drawing)
 
     def __getitem__(self, kf_id: int) -> StoredKeyframe:
@@ -93,17 +100,19 @@ class KeyframeStore:
         return self._kfs[next(iter(self._kfs))] if self._kfs else None
 
     def add(self, kf_id: int, frame: Frame, rel: np.ndarray) -> StoredKeyframe:
-        """Store a frame at sub-map-frame pose ``rel``. The valid pixels' directions are gathered from
-        a per-intrinsics grid (:func:`image_dirs`: the same float32 values as computing them per pixel,
-        a fraction of the time)."""
+        """Store a frame at sub-map-frame pose ``rel``. The rays' directions are gathered at sampling
+        time from a per-intrinsics grid (:func:`image_dirs`: the same float32 values as computing them
+        per pixel), which the keyframe references instead of holding a copy."""
         K = frame.intrinsics
         h, w = frame.depth.shape
         d_np = np.ascontiguousarray(frame.depth, dtype=np.float32).reshape(-1)
         depth = torch.from_numpy(d_np)
         rgb = torch.from_numpy(np.ascontiguousarray(frame.rgb, dtype=np.uint8)).reshape(-1, 3)
         valid = torch.from_numpy(np.flatnonzero(d_np > 0).astype(np.int64, copy=False))
-        kf = StoredKeyframe(rgb.to(self.device), depth.to(self.device), valid.to(self.device),
-                            image_dirs(K, h, w).index_select(0, valid).to(self.device), rel, K)
+        grid = self._grids.get((K, h, w))
+        if grid is None:
+            grid = self._grids[(K, h, w)] = image_dirs(K, h, w).to(self.device)
+        kf = StoredKeyframe(rgb.to(self.device), depth.to(self.device), valid.to(self.device), grid, rel, K)
         self._kfs[kf_id] = kf
         return kf
 
@@ -158,22 +167,27 @@ class KeyframeStore:
 
     def rays_at(self, window_ids: list[int], kfs: list[StoredKeyframe], which: torch.Tensor, local: torch.Tensor) -> RayBatch:
         """The rays of valid-local pixels ``local`` of keyframes ``kfs[which]`` (sub-map frame)."""
-        n_rays = int(which.numel())
         dev = self.device
         R = torch.stack([torch.from_numpy(k.rel[:3, :3]).float() for k in kfs]).to(dev)
         t = torch.stack([torch.from_numpy(k.rel[:3, 3]).float() for k in kfs]).to(dev)
-        dirs = torch.empty(n_rays, 3, device=dev)
-        rgb = torch.empty(n_rays, 3, dtype=torch.uint8, device=dev)
-        depth = torch.empty(n_rays, device=dev)
-        for j, k in enumerate(kfs):
-            m = torch.nonzero(which == j).squeeze(1)
-            if m.numel() == 0:
-                continue
-            li = local[m]
-            dirs[m] = k.dirs_cam[li]
-            pix = k.valid[li]
-            rgb[m] = k.rgb[pix]
-            depth[m] = k.depth[pix]
+        # one stable sort by keyframe, then per keyframe one gather of each kind over its run of rays
+        order = torch.argsort(which, stable=True)
+        runs = torch.bincount(which, minlength=len(kfs)).tolist()
+        parts = [(k, k.valid[li]) for k, li in zip(kfs, torch.split(local[order], runs)) if li.numel()]
+        if not parts:
+            dirs, rgb, depth = (torch.empty(0, 3, device=dev), torch.empty(0, 3, dtype=torch.uint8, device=dev),
+                                torch.empty(0, device=dev))
+        else:
+            if all(k.grid is parts[0][0].grid for k, _ in parts):  # one camera: one gather of the directions
+                dirs_s = parts[0][0].grid[torch.cat([p for _, p in parts])]
+            else:
+                dirs_s = torch.cat([k.grid[p] for k, p in parts])
+            rgb_s = torch.cat([k.rgb[p] for k, p in parts])
+            depth_s = torch.cat([k.depth[p] for k, p in parts])
+            at = order.to(dev)
+            dirs = dirs_s.new_empty(dirs_s.shape).index_copy_(0, at, dirs_s)
+            rgb = rgb_s.new_empty(rgb_s.shape).index_copy_(0, at, rgb_s)
+            depth = depth_s.new_empty(depth_s.shape).index_copy_(0, at, depth_s)
         which = which.to(dev)
         dirs_s = torch.bmm(R[which], dirs[:, :, None]).squeeze(-1)
         kf_ids = torch.tensor(window_ids, dtype=torch.long, device=dev)[which]

@@ -3,7 +3,8 @@
 Feature level ``j = 0 .. n_levels-1`` lives on octree level ``depth - j`` (voxel edge
 ``voxel_size * 2**j``). A corner at feature level ``j`` has integer coordinates in
 ``[0, 2**(depth-j)]^3`` and is keyed by its Morton code, so rows of the feature table never move:
-growth only appends rows (zero Adam moments for the new rows, see :func:`grow_param_in_optimizer`).
+growth only appends rows (zero Adam moments for the new rows, see :func:`grow_param_in_optimizer`), into spare
+rows of the same buffer where there are (:func:`extend_rows`).
 
 Per finest voxel a cache stores the table rows of its 8 corners at every feature level
 (``(N_vox, 8 * n_levels)``; corner ``k`` has offset ``(k >> 2 & 1, k >> 1 & 1, k & 1)``, i.e.
@@ -127,10 +128,35 @@ class ParamOptimizer(Protocol):
     def state(self) -> MutableMapping[Any, Any]: ...
 
 
-def grow_param_in_optimizer(opt: ParamOptimizer | None, old: nn.Parameter, new: nn.Parameter) -> None:
+def extend_rows(t: torch.Tensor, n: int, spare: float = 0.0) -> torch.Tensor:
+    """``t`` (N, ...) with ``n - N`` zero rows appended (the first N rows keep their values).
+
+    ``spare`` = 0: a new tensor of exactly n rows (``torch.cat``). ``spare`` > 0 (amortised growth):
+    when ``t`` is contiguous and its storage holds ``n`` rows from ``t``'s start (the spare rows of an
+    earlier call), the result is a view of that storage and ``t``'s rows are not copied; otherwise a
+    buffer of ``n * (1 + spare)`` rows is allocated and the result is a view of its first ``n`` rows.
+    Either way only rows ``N .. n`` are written (zeros); the old ``t`` aliases the result's first rows,
+    so only the newest tensor of a chain may be extended again."""
+    n_old = t.shape[0]
+    if spare <= 0:
+        return torch.cat([t, t.new_zeros((n - n_old,) + tuple(t.shape[1:]))], dim=0)
+    row = t[0].numel() if n_old else int(torch.Size(t.shape[1:]).numel())
+    shape = (n,) + tuple(t.shape[1:])
+    st = t.untyped_storage()
+    if t.is_contiguous() and (t.storage_offset() + n * row) * t.element_size() <= st.nbytes():
+        out = t.new_empty(0).set_(st, t.storage_offset(), shape)
+    else:
+        buf = t.new_empty((max(n, int(n * (1.0 + spare))),) + tuple(t.shape[1:]))
+        out = buf[:n]
+        out[:n_old].copy_(t)
+    out[n_old:].zero_()
+    return out
+
+
+def grow_param_in_optimizer(opt: ParamOptimizer | None, old: nn.Parameter, new: nn.Parameter, spare: float = 0.0) -> None:
     """Swap ``old`` for ``new`` (same trailing shape, more leading rows) in ``opt``, padding the
-    per-parameter state tensors of matching leading size with zeros (Adam moments); scalar state
-    (``step``) is kept."""
+    per-parameter state tensors of matching leading size with zeros (Adam moments; ``spare``: as
+    :func:`extend_rows`, 0 = exact-size copies); scalar state (``step``) is kept."""
     if opt is None:
         return
     for group in opt.param_groups:
@@ -143,7 +169,7 @@ def grow_param_in_optimizer(opt: ParamOptimizer | None, old: nn.Parameter, new: 
     n_add = new.shape[0] - old.shape[0]
     for k, v in list(state.items()):
         if torch.is_tensor(v) and v.dim() > 0 and v.shape == old.shape:
-            state[k] = torch.cat([v, v.new_zeros((n_add,) + tuple(v.shape[1:]))], dim=0)
+            state[k] = extend_rows(v, v.shape[0] + n_add, spare)
     opt.state[new] = state
 
 
@@ -152,13 +178,17 @@ def grow_param_in_optimizer(opt: ParamOptimizer | None, old: nn.Parameter, new: 
 class CornerFeatures(nn.Module):
     """Corner feature table over the feature levels of an :class:`Octree` (see module docstring).
 
-    ``weight``: (N_corners, F) float32 parameter; ``voxel_rows``: (N_vox, 8 * n_levels) int64
+    ``weight``: (N_corners, F) float32 parameter (a view of the used rows of a buffer with ``spare``
+    extra rows, so that growth appends without copying the table; its Adam moments likewise);
+    ``voxel_rows``: (N_vox, 8 * n_levels) int64
     cache; ``voxel_sub``: (N_vox, n_levels, 3) float32 cache; both follow the octree's finest
     voxel indexing at ``cache_version``.
     """
 
-    def __init__(self, n_levels: int, feature_dim: int, init_std: float = 0.01, device: torch.device | str = "cpu", seed: int = 0) -> None:
+    def __init__(self, n_levels: int, feature_dim: int, init_std: float = 0.01, device: torch.device | str = "cpu", seed: int = 0,
+                 spare: float = 0.5) -> None:
         super().__init__()
+        self.spare = float(spare)  # growth: rows reserved beyond the used ones, as a share (extend_rows)
         self.n_levels = int(n_levels)
         self.feature_dim = int(feature_dim)
         self.init_std = float(init_std)
@@ -210,8 +240,10 @@ class CornerFeatures(nn.Module):
         if n_add:
             init = torch.randn(n_add, self.feature_dim, generator=self._gen) * self.init_std
             old_p = self.weight
-            new_p = nn.Parameter(torch.cat([old_p.detach(), init.to(self.device)], dim=0))
-            grow_param_in_optimizer(opt, old_p, new_p)
+            rows_p = extend_rows(old_p.detach(), n_total, self.spare)
+            rows_p[n_total - n_add:].copy_(init)
+            new_p = nn.Parameter(rows_p)
+            grow_param_in_optimizer(opt, old_p, new_p, self.spare)
             self.weight = new_p
         if is_new is None:
             self.voxel_rows, self.voxel_sub = self._voxel_cache(octree.coords(octree.depth))
