@@ -16,7 +16,7 @@ pytestmark = [pytest.mark.usefixtures("one_thread"),
               pytest.mark.skipif(not native.available(), reason="native library not built (no g++)")]
 
 
-def test_morton_codes_are_the_torch_integers():
+def test_morton_codes_are_the_torch_integers(monkeypatch):
     from ngel.octree import morton
 
     g = torch.Generator().manual_seed(3)
@@ -27,7 +27,9 @@ def test_morton_codes_are_the_torch_integers():
     assert code.shape == (40, 25) and torch.equal(code, ref) and int(code[0, 0]) == 2 ** 63 - 1  # all 63 bits
     dec = morton.morton_decode(code)
     assert dec.shape == (40, 25, 3) and torch.equal(dec, xyz)
-    assert torch.equal(morton.morton_decode(code[:2, :3]), xyz[:2, :3])  # below NATIVE_MIN: the torch ops
+    assert torch.equal(morton.morton_decode(code[:1, :2]), xyz[:1, :2]) and morton._native(code, 2) is not None
+    monkeypatch.setattr(morton, "NATIVE_MIN", 10**9)  # the torch ops
+    assert torch.equal(morton.morton_decode(code), xyz) and torch.equal(morton.morton_encode(xyz), ref)
 
 
 @pytest.mark.parametrize("start_nodes", [1, 64, 10**6])

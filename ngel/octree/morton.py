@@ -36,12 +36,12 @@ def _compact3(v: torch.Tensor) -> torch.Tensor:
     return v
 
 
-NATIVE_MIN = 256  # codes below which the torch ops are as fast as the native call
+NATIVE_MIN = 1  # fewer codes: the torch ops (the native call ~8 us for 1 to 1000 codes, the torch ops ~140 us)
 
 
 def _native(t: torch.Tensor, n_codes: int):
     """The native library where it serves ``n_codes`` codes of ``t``'s device (CPU, at least
-    ``NATIVE_MIN``), else None."""
+    ``NATIVE_MIN``: every non-empty call, the small levels of an octree included), else None."""
     if t.device.type != "cpu" or n_codes < NATIVE_MIN:
         return None
     from ngel import native
