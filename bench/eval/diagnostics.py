@@ -100,7 +100,6 @@ def read_frames(run_dir: Path) -> list[FrameRow]:
         raise BenchError(f"{lat}: {e}") from None
 
 
-
 def _renders(run_dir: Path) -> dict[int, tuple[float | None, float | None]]:
     """frame -> (depth L1 [cm], PSNR [dB]) of its render; estimated pose preferred over reference."""
     from bench.eval import image
