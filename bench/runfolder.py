@@ -320,24 +320,6 @@ def read_tum(path: str | Path) -> np.ndarray:
     return np.asarray(rows, dtype=np.float64).reshape(-1, 8)
 
 
-def read_csv(path: str | Path, required: tuple[str, ...]):
-    """A run-folder CSV as a pandas DataFrame; FileNotFoundError / BenchError naming the file when it is
-    absent, unreadable or lacks a ``required`` column."""
-    import pandas as pd
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    try:
-        df = pd.read_csv(path)
-    except Exception as e:  # empty / malformed file
-        raise BenchError(f"{path}: unreadable CSV ({e})") from None
-    missing = [c for c in required if c not in df.columns]
-    if missing:
-        raise BenchError(f"{path}: missing column(s) {', '.join(missing)}")
-    return df
-
-
 @dataclass(frozen=True)
 class CsvTable:
     """A run-folder CSV as its text cells (stripped; a short row is padded with ""), by column:

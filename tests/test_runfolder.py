@@ -56,12 +56,12 @@ def test_memory_reader(tmp_path):
 
 def test_table_reader_matches_pandas_and_names_the_file(tmp_path):
     """``read_table`` (the evaluation's pandas-free reader) gives the numbers and labels that
-    ``read_csv`` + ``pd.to_numeric(errors="coerce")`` give; its errors name the file."""
+    ``pd.read_csv`` + ``pd.to_numeric(errors="coerce")`` give; its errors name the file."""
     import pandas as pd
 
     p = tmp_path / rf.FRAMES
     p.write_text(rf.FRAMES_HEADER + "\n0,0.100000,ok,0,\n1,,skipped,,\n2,0.300000,lost,1,loop\n3,1e-3,ok\n")
-    t, df = rf.read_table(p, ("frame", "timestamp")), rf.read_csv(p, ("frame", "timestamp"))
+    t, df = rf.read_table(p, ("frame", "timestamp")), pd.read_csv(p)
     assert len(t) == 4 and t.columns == tuple(rf.FRAMES_HEADER.split(","))
     for c in ("frame", "timestamp", "map_generation"):
         assert np.array_equal(t.num(c), pd.to_numeric(df[c], errors="coerce").to_numpy(float), equal_nan=True)

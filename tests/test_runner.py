@@ -150,13 +150,13 @@ def test_realtime_run_with_the_time_budgeted_mapper_records_its_schedule(synth_s
             "eval.n_random": 1, "eval.every": 0, "threads": 1}
     m = run(_cfg(synth_seq, **over), tmp_path / "r", quiet=True).metrics
     d = tmp_path / "r"
-    rows = runfolder.read_csv(d / runfolder.SCHEDULE, runfolder.SCHEDULE_COLS)
-    assert list(rows.columns) == list(runfolder.SCHEDULE_COLS) and len(rows) == m["n_keyframes"] >= 3
-    kf = runfolder.read_csv(d / runfolder.LATENCY_KF, runfolder.KF_COLS)
-    assert sorted(kf["kf_id"]) == sorted(rows["kf_id"])
+    rows = runfolder.read_table(d / runfolder.SCHEDULE, runfolder.SCHEDULE_COLS)
+    assert rows.columns == tuple(runfolder.SCHEDULE_COLS) and len(rows) == m["n_keyframes"] >= 3
+    kf = runfolder.read_table(d / runfolder.LATENCY_KF, runfolder.KF_COLS)
+    assert sorted(kf.num("kf_id")) == sorted(rows.num("kf_id"))
     assert m["sched_first_iters"] >= 2 and m["mapping_iters"] == (m["sched_first_iters"] + m["sched_rest_iters"]
                                                                   + m["sched_backfill_iters"] + m["sched_finetune_iters"])
     assert 0.0 <= m["kf_integrated_before_next"] <= 1.0 and "sched_iters_before_next_mean" in m
-    assert (rows["iters"] == 3).all() and m["sched_iters_per_kf"] == 3.0  # drained
+    assert (rows.num("iters") == 3).all() and m["sched_iters_per_kf"] == 3.0  # drained
     cfg = (d / runfolder.CONFIG).read_text()
     assert "schedule:" in cfg and "kind: auto" in cfg
