@@ -24,12 +24,12 @@ from ngel.types import Mesh
 
 class MeshSource(Protocol):
     """What meshing needs of a sub-map (``ngel.mapping.submap.SubMap`` is one), in its own frame:
-    the octree and occupancy / colour queries at points (metres)."""
+    the octree, occupancy at local coordinates of its finest voxels and colour at points (metres)."""
 
     octree: Octree
     device: torch.device
 
-    def query_voxel_points(self, voxel: torch.Tensor, u: torch.Tensor) -> tuple: ...
+    def query_voxel_occupancy(self, voxel: torch.Tensor, u: torch.Tensor) -> torch.Tensor: ...
 
     def query_points(self, points_sub: torch.Tensor) -> tuple: ...
 
@@ -101,7 +101,7 @@ def extract_octree_mesh(submap: MeshSource, resolution: int = 4, block_shift: in
     lat_i = lat.long()
     for s in range(0, n_vox, chunk_voxels):
         vi = torch.arange(s, min(n_vox, s + chunk_voxels))
-        occ, _ = submap.query_voxel_points(vi.to(submap.device), u.expand(vi.numel(), -1, -1).to(submap.device))
+        occ = submap.query_voxel_occupancy(vi.to(submap.device), u.expand(vi.numel(), -1, -1).to(submap.device))
         idx = local[vi][:, None, :] * r + lat_i[None]  # (V, P, 3)
         b = binv[vi][:, None].expand(-1, lat_i.shape[0])
         vals[b, idx[..., 0], idx[..., 1], idx[..., 2]] = occ.float().cpu()

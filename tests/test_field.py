@@ -18,6 +18,10 @@ def test_point_queries_and_faces():
     assert found.all() and occ.shape == (3,) and rgb.shape == (3, 3)
     occ_v, rgb_v = field.query_voxel_points(sm, torch.arange(3), torch.full((3, 1, 3), 0.5))
     assert torch.allclose(occ, occ_v[:, 0]) and torch.allclose(rgb, rgb_v[:, 0])
+    u = torch.rand(3, 5, 3, generator=torch.Generator().manual_seed(0))
+    occ_only = field.query_voxel_occupancy(sm, torch.arange(3), u)
+    assert occ_only.shape == (3, 5) and not occ_only.requires_grad
+    assert torch.equal(occ_only, field.query_voxel_points(sm, torch.arange(3), u)[0])  # the same, to the bit
     face = vmin + torch.tensor([sm.octree.voxel_size, 0.5 * sm.octree.voxel_size, 0.5 * sm.octree.voxel_size])
     assert field.query_points(sm, face)[2].all()  # on the far face: found through the neighbour shift
     _, _, none = field.query_points(sm, torch.tensor([[0.0, 0.0, -1.0]]))

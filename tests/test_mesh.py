@@ -22,9 +22,9 @@ class AnalyticMap:
     def _occ(self, p):
         return torch.sigmoid(-self.sdf(p) * 200.0)
 
-    def query_voxel_points(self, voxel, u):
+    def query_voxel_occupancy(self, voxel, u):
         p = self.octree.voxel_min()[voxel][:, None, :] + u * self.octree.voxel_size
-        return self._occ(p), torch.full(p.shape, 0.5)
+        return self._occ(p)
 
     def query_points(self, p):
         return self._occ(p), torch.full(p.shape, 0.7), torch.ones(p.shape[0], dtype=torch.bool)

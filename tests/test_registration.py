@@ -102,10 +102,30 @@ def test_pixel_directions_are_built_once_per_camera_and_never_written():
     frames, _, Kd, Kc = _two_camera_frames(1)
     f = frames[0]
     a = register_color(f.rgb, f.depth, Kd, Kc, T_DC)
-    d = registration._depth_pixel_dirs(Kd, *f.depth.shape)
-    before = d.copy()
-    assert not d.flags.writeable
+    x, y = registration._depth_pixel_dirs(Kd, *f.depth.shape)
+    before = x.copy(), y.copy()
+    assert not x.flags.writeable and not y.flags.writeable
     assert np.array_equal(register_color(f.rgb, f.depth, Kd, Kc, T_DC), a)
-    assert registration._depth_pixel_dirs(Kd, *f.depth.shape) is d and np.array_equal(d, before)
+    again = registration._depth_pixel_dirs(Kd, *f.depth.shape)
+    assert again[0] is x and again[1] is y and np.array_equal(x, before[0]) and np.array_equal(y, before[1])
     v, u = 7, 11
-    assert np.allclose(d[v, u], [(u - Kd.cx) / Kd.fx, (v - Kd.cy) / Kd.fy, 1.0])
+    assert x.shape == (1, f.depth.shape[1]) and y.shape == (f.depth.shape[0], 1)
+    assert np.allclose([x[0, u], y[v, 0]], [(u - Kd.cx) / Kd.fx, (v - Kd.cy) / Kd.fy])
+
+
+def test_sample_coords_match_backprojection_and_projection():
+    """One coordinate at a time gives what back-projecting every pixel (pixel_dirs) and projecting
+    the shifted points (project) gives, float64 throughout, to the bit."""
+    from bench.loaders.registration import color_sample_coords
+    from ngel.geometry.camera import pixel_dirs, project
+
+    frames, _, Kd, Kc = _two_camera_frames(1)
+    depth = frames[0].depth.astype(np.float64)
+    t = np.asarray(T_DC, dtype=np.float64)
+    u, v = np.meshgrid(np.arange(depth.shape[1], dtype=np.float64), np.arange(depth.shape[0], dtype=np.float64))
+    P = pixel_dirs(Kd, u, v) * depth[..., None] + t
+    ref = project(Kc, P, np.maximum(P[..., 2], 1e-6))
+    got = color_sample_coords(depth, Kd, Kc, t)
+    assert depth.min() > 0
+    for g, r in zip(got, ref):
+        assert g.dtype == np.float32 and np.array_equal(g, r.astype(np.float32))

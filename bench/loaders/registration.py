@@ -12,38 +12,49 @@ import functools
 
 import numpy as np
 
-from ngel.geometry.camera import pixel_dirs, project
 from ngel.types import Intrinsics
 
 
 @functools.lru_cache(maxsize=4)
-def _depth_pixel_dirs(K_depth: Intrinsics, h: int, w: int) -> np.ndarray:
-    """(H, W, 3) float64 unit-z directions through every pixel of the depth camera, read-only: the
-    same for every frame of a sequence, built once."""
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    dirs = pixel_dirs(K_depth, u, v)
-    dirs.setflags(write=False)
-    return dirs
+def _depth_pixel_dirs(K_depth: Intrinsics, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """x (1, W) and y (H, 1), float64, read-only: the unit-z direction through depth pixel (u, v) is
+    ``(x[0, u], y[v, 0], 1)``, as :func:`~ngel.geometry.camera.pixel_dirs` computes it; the same for
+    every frame of a sequence, built once."""
+    x = ((np.arange(w, dtype=np.float64) - K_depth.cx) / K_depth.fx)[None, :]
+    y = ((np.arange(h, dtype=np.float64) - K_depth.cy) / K_depth.fy)[:, None]
+    for a in (x, y):
+        a.setflags(write=False)
+    return x, y
 
 
 def color_sample_coords(depth: np.ndarray, K_depth: Intrinsics, K_color: Intrinsics,
                         t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Colour-image pixel coordinates (map_x, map_y), float32 (H, W), of each depth pixel."""
+    """Colour-image pixel coordinates (map_x, map_y), float32 (H, W), of each depth pixel: the
+    point ``z * dir + t`` in the colour camera, projected (float64, one coordinate at a time)."""
     h, w = depth.shape
-    dirs = _depth_pixel_dirs(K_depth, h, w)  # (H, W, 3), unit z
+    x, y = _depth_pixel_dirs(K_depth, h, w)
     ok = depth > 0
-    if not ok.any():  # plane at infinity
-        mx, my = project(K_color, dirs)
-        return mx.astype(np.float32), my.astype(np.float32)
+    if not ok.any():  # plane at infinity: the directions themselves
+        mx, my = K_color.fx * x + K_color.cx, K_color.fy * y + K_color.cy
+        return (np.broadcast_to(mx, (h, w)).astype(np.float32),
+                np.broadcast_to(my, (h, w)).astype(np.float32))
     z = depth.astype(np.float64)
     if not ok.all():  # holes: depth of the nearest pixel with depth
         from scipy.ndimage import distance_transform_edt
 
         iy, ix = distance_transform_edt(~ok, return_distances=False, return_indices=True)
         z = z[iy, ix]
-    P = dirs * z[..., None] + np.asarray(t, dtype=np.float64)  # colour-camera frame
-    mx, my = project(K_color, P, np.maximum(P[..., 2], 1e-6))
-    return mx.astype(np.float32), my.astype(np.float32)
+    zc = np.maximum(z + t[2], 1e-6)  # colour-camera depth (the direction's z is 1)
+    buf = np.empty_like(z)
+    out = []
+    for d, f, c, tc in ((x, K_color.fx, K_color.cx, t[0]), (y, K_color.fy, K_color.cy, t[1])):
+        np.multiply(d, z, out=buf)
+        buf += tc
+        buf *= f
+        buf /= zc
+        buf += c
+        out.append(buf.astype(np.float32))
+    return out[0], out[1]
 
 
 def register_color(rgb: np.ndarray, depth: np.ndarray, K_depth: Intrinsics, K_color: Intrinsics,

@@ -101,6 +101,13 @@ def query_voxel_points(sm: SubMapState, voxel: torch.Tensor, u: torch.Tensor) ->
 
 
 @torch.no_grad()
+def query_voxel_occupancy(sm: SubMapState, voxel: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """Occupancy (H, K) at local coords u (H, K, 3) of finest voxels (H,), no grad: the occupancy
+    of :func:`query_voxel_points` without decoding colour."""
+    return sm.decoders.occupancy(features_at(sm, voxel, u)).reshape(u.shape[:2])
+
+
+@torch.no_grad()
 def query_points(sm: SubMapState, points_sub: torch.Tensor, eps: float = 1e-5) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Occupancy (N,), colour (N, 3) and a found mask (N,) at sub-map-frame points; points on
     a face of an occupied voxel use that voxel even if the floor voxel is empty."""

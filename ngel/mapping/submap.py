@@ -59,9 +59,9 @@ class SubMap(SubMapState):
         """:func:`ngel.mapping.renderer.render_image` from camera-to-world ``c2w_world``."""
         return renderer.render_image(self, c2w_world, K, stride, chunk, window)
 
-    def query_voxel_points(self, voxel: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """:func:`ngel.mapping.field.query_voxel_points`."""
-        return field.query_voxel_points(self, voxel, u)
+    def query_voxel_occupancy(self, voxel: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """:func:`ngel.mapping.field.query_voxel_occupancy`."""
+        return field.query_voxel_occupancy(self, voxel, u)
 
     def query_points(self, points_sub: torch.Tensor, eps: float = 1e-5) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """:func:`ngel.mapping.field.query_points` (sub-map-frame points)."""
