@@ -196,6 +196,114 @@ def test_render_matches_torch_eval_path_and_early_stop_bound(trained):
     assert torch.equal(fast.uncertainty == 0.25, ref.uncertainty == 0.25)
 
 
+def _view_rays(sm, c2w):
+    T = torch.from_numpy(sm.to_submap(c2w)).float()
+    v, u = np.mgrid[0:K.height, 0:K.width].astype(np.float32)
+    d = torch.stack([(torch.from_numpy(u) - K.cx) / K.fx, (torch.from_numpy(v) - K.cy) / K.fy,
+                     torch.ones(K.height, K.width)], -1).reshape(-1, 3) @ T[:3, :3].T
+    return T[:3, 3].expand_as(d).contiguous(), d
+
+
+def _bits(*ts):
+    return [t.contiguous().view(torch.int32) if t.dtype == torch.float32 else t for t in ts]
+
+
+def _reference_render(args, threads=1):
+    """ops.render with the reference arithmetic (dense layers, libm sigmoids) on ``threads`` threads."""
+    lib = native.lib()
+    lib.ngel_set_reference(1)
+    torch.set_num_threads(threads)
+    try:
+        return ops.render(*args)
+    finally:
+        lib.ngel_set_reference(0)
+        torch.set_num_threads(1)
+
+
+@pytest.mark.parametrize("eps", [0.0, 1e-4])
+def test_render_fast_paths_are_bit_identical_to_the_reference_arithmetic(trained, eps):
+    """Skipping the hidden inputs that are 0 in a whole block, the vector sigmoid and the ray
+    chunks handed to free threads change no float of the render (nor its sample counts)."""
+    o, d = _view_rays(trained, pose(0.0, 0.01, 0.0))
+    args = (trained.octree, trained.features, trained.decoders, o, d, 0.01, trained.octree.side * 2.0,
+            trained.octree_cfg.n_points_per_voxel, eps)
+    ref = _reference_render(args)
+    assert int(ref[4].sum()) > 1000 and (ref[2] > 0.5).any()
+    h1 = torch.relu(trained.decoders.occ[0](trained.features.weight[:, :trained.decoders.occ[0].in_features]))
+    assert (h1 == 0).any()  # some hidden inputs are 0: the sparse path has something to skip
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        try:
+            fast = ops.render(*args)
+        finally:
+            torch.set_num_threads(1)
+        for a, b in zip(_bits(*ref), _bits(*fast)):
+            assert torch.equal(a, b)
+    assert all(torch.equal(a, b) for a, b in zip(_bits(*ref), _bits(*_reference_render(args, 2))))
+
+
+def test_render_with_a_non_finite_weight_keeps_the_dense_arithmetic(trained):
+    """0 * inf is NaN (which the ReLU makes 0, where skipping the input would leave a finite
+    sum): with a non-finite weight after the first layer no input is skipped."""
+    import copy
+
+    dec = copy.deepcopy(trained.decoders)
+    h1 = torch.relu(dec.occ[0](trained.features.weight[:, :dec.occ[0].in_features]))
+    unit = int((h1 == 0).float().mean(0).argmax())  # the hidden input most often 0
+    with torch.no_grad():
+        dec.occ[2].weight[:, unit] = float("inf")
+    o, d = _view_rays(trained, pose(0.0, 0.01, 0.0))
+    args = (trained.octree, trained.features, dec, o[::7].contiguous(), d[::7].contiguous(), 0.01,
+            trained.octree.side * 2.0, trained.octree_cfg.n_points_per_voxel, 0.0)
+    ref, fast = _reference_render(args), ops.render(*args)
+    finite = _reference_render((*args[:2], trained.decoders, *args[3:]))
+    assert not torch.equal(ref[0], finite[0])  # the weight matters
+    assert all(torch.equal(a, b) for a, b in zip(_bits(*ref), _bits(*fast)))
+
+
+def test_training_kernels_skip_zero_inputs_bit_identically(trained):
+    """The training render (forward and backward) and decode with sparse hidden inputs: the floats
+    of the reference arithmetic."""
+    _, s = _samples(trained, 500)
+    params = [trained.features.weight, *trained.decoders.parameters()]
+    k = s.t.shape[1]
+
+    def run():
+        out = ops.train_render(trained.features, trained.decoders, s.hits.ray_id, s.hits.voxel, s.u, s.t,
+                               s.hits.n_rays, 1e-4)
+        occ, rgb = ops.decode_train(trained.features, trained.decoders, s.hits.voxel.repeat_interleave(k),
+                                    s.u.reshape(-1, 3))
+        loss = out[0].sum() + (out[1] ** 2).sum() + out[2].sum() + occ.sum() + rgb.sum()
+        return [*out[:4], occ, rgb, *torch.autograd.grad(loss, params)]
+
+    fast = run()
+    native.lib().ngel_set_reference(1)
+    try:
+        ref = run()
+    finally:
+        native.lib().ngel_set_reference(0)
+    assert all(torch.equal(a, b) for a, b in zip(_bits(*ref), _bits(*fast)))
+
+
+def test_vector_sigmoid_is_the_libm_sigmoid():
+    lib = native.lib()
+    g = torch.Generator().manual_seed(5)
+    bits = torch.randint(-2 ** 31, 2 ** 31 - 1, (1 << 20,), generator=g, dtype=torch.int64).to(torch.int32)
+    dense = torch.linspace(-120.0, 120.0, 1 << 20)
+    special = torch.tensor([0.0, -0.0, float("inf"), -float("inf"), float("nan"), 88.0, -88.0, 88.7, -88.7, 89.0,
+                            -104.0, 1e-40, -1e-40, 3.4e38, -3.4e38] * 8)
+    x = torch.cat([bits.view(torch.float32), dense, special, dense[:5]])  # the tail (n % 8) as well
+    fast, ref = torch.empty_like(x), torch.empty_like(x)
+    lib.ngel_sigmoid(x.numel(), x.data_ptr(), fast.data_ptr())
+    lib.ngel_set_reference(1)
+    try:
+        lib.ngel_sigmoid(x.numel(), x.data_ptr(), ref.data_ptr())
+    finally:
+        lib.ngel_set_reference(0)
+    assert torch.equal(fast.view(torch.int32), ref.view(torch.int32))
+    assert torch.allclose(ref[~torch.isnan(x)], torch.sigmoid(x[~torch.isnan(x)]), atol=1e-6)
+
+
 def test_fallback_without_library(monkeypatch):
     oc, o, d, tn, tf = _scene(4)
     monkeypatch.setattr(native, "_lib", None)

@@ -34,7 +34,7 @@ HEADERS = ("native.h",)
 BASE_FLAGS = ["-O3", "-std=c++17", "-fPIC", "-march=native"]
 # traversal: no FMA contraction, so its slab arithmetic matches the torch reference bit for bit
 FILE_FLAGS = {"traverse.cpp": ["-ffp-contract=off"]}
-ABI_VERSION = 2
+ABI_VERSION = 3
 
 _lib: ctypes.CDLL | None = None
 _tried = False
@@ -129,6 +129,10 @@ def _declare(cdll: ctypes.CDLL) -> None:
     cdll.ngel_train_fwd.argtypes = [vp, vp, vp, i64, i64, vp, vp, vp, vp, f32, i64] + [vp] * 13
     cdll.ngel_train_bwd.restype = None
     cdll.ngel_train_bwd.argtypes = [vp, vp, vp, i64, i64, vp, vp, vp, vp, vp, vp, i64, i64] + [vp] * 12
+    cdll.ngel_set_reference.restype = None
+    cdll.ngel_set_reference.argtypes = [i64]
+    cdll.ngel_sigmoid.restype = None
+    cdll.ngel_sigmoid.argtypes = [i64, vp, vp]
     for name in ("ngel_morton_encode", "ngel_morton_decode"):
         getattr(cdll, name).restype = None
         getattr(cdll, name).argtypes = [i64, vp, vp]

@@ -4,10 +4,16 @@
 
 #include <cmath>
 #include <cstring>
+#if defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>
+#endif
 
 namespace {
 
 constexpr int kMaxWidth = 128;   // widest layer supported (the Python side checks)
+// 1: every layer dense and every sigmoid a libm call (the arithmetic of ABI version 2, which the
+// fast paths reproduce bit for bit; set by ngel_set_reference, for the tests that check that)
+int g_reference = 0;
 constexpr int kMaxBlock = 64;    // samples per voxel hit supported
 
 struct Mlp {
@@ -17,6 +23,7 @@ struct Mlp {
   const float* const* w;      // layer l: (dims[l+1], dims[l]) weight as nn.Linear stores it
   const float* const* b;      // layer l: (dims[l+1],)
   int x_off, ldx;             // the first layer reads x[s * ldx + x_off ...] (a channel slice of z)
+  bool finite;                // every weight of the layers after the first is finite (sparse inputs may be skipped)
 };
 
 typedef float v8 __attribute__((vector_size(32)));  // GCC vector extension (AVX2 where available)
@@ -26,6 +33,45 @@ inline void st8(float* p, v8 v) { __builtin_memcpy(p, &v, sizeof(v)); }
 inline v8 relu8(v8 v) { const v8 z = {}; return v > z ? v : z; }
 inline v8 bcast(float x) { return v8{x, x, x, x, x, x, x, x}; }  // one vbroadcastss (v8{} + x would add 0 first)
 inline float min_f(float a, float b) { return a < b ? a : b; }  // std::fmin for a not NaN (a NaN gives b, as fmin): inlined
+// a * b + c as -ffp-contract=fast compiles it where FMA exists (one rounding), else two roundings
+#ifdef __FMA__
+inline float fma_f(float a, float b, float c) { return __builtin_fmaf(a, b, c); }
+#else
+inline float fma_f(float a, float b, float c) { return a * b + c; }
+#endif
+// std::fmin(std::fmax(x, 0), 1) (a NaN gives 0, as fmax; -0 gives +0, as glibc's fmaxf): inlined, no libm calls
+inline float clamp01(float x) { x = x > 0.f ? x : 0.f; return x < 1.f ? x : 1.f; }
+
+typedef int vi8 __attribute__((vector_size(32)));
+
+// bit j set where some row p < P of x (rows ldx floats apart) has x[p][j] != 0 as a bit pattern (j < 8)
+template <int P>
+inline unsigned nonzero_bits(const float* x, int ldx) {
+  vi8 any = (vi8)ld8(x);
+#pragma GCC unroll 16
+  for (int p = 1; p < P; ++p) any |= (vi8)ld8(x + p * ldx);
+  const vi8 nz = any != vi8{};
+#ifdef __AVX__
+  return (unsigned)__builtin_ia32_movmskps256((v8)nz);
+#else
+  unsigned bits = 0;
+  for (int j = 0; j < 8; ++j) bits |= (unsigned)(nz[j] & 1) << j;
+  return bits;
+#endif
+}
+
+// kSetBits.v[m]: the positions of the set bits of m (< 256), ascending, then zeros
+struct SetBits {
+  alignas(32) int v[256][8];
+  constexpr SetBits() : v() {
+    for (int m = 0; m < 256; ++m) {
+      int k = 0;
+      for (int j = 0; j < 8; ++j)
+        if (m >> j & 1) v[m][k++] = j;
+    }
+  }
+};
+constexpr SetBits kSetBits{};
 
 inline void copy_row(float* dst, const float* src, int n) {  // n floats (whole vectors where n % 8 == 0)
   if (n % 8 == 0) {
@@ -37,8 +83,11 @@ inline void copy_row(float* dst, const float* src, int n) {  // n floats (whole 
 
 
 // y (P, 8 NV) = relu?(x (P, in) @ wt (in, 8 NV) + b) for P samples (P * NV accumulators in
-// registers: independent FMA chains hide the latency); each output is b + sum_i x_i w_i in order i
-template <int NV, int P>
+// registers: independent FMA chains hide the latency); each output is b + sum_i x_i w_i in order i.
+// Sparse (x >= 0, a ReLU's output, in % 8 == 0, wt finite): the inputs i where every one of the P
+// samples has x_i = 0 are skipped: fma(0, w, a) = a for finite w (but for the sign of a zero a,
+// which the next ReLU or the final sigmoid drops), so every output is the same float
+template <int NV, int P, bool Sparse = false>
 inline void layer_rows(int in, int ldx, const float* x0, const float* wt, const float* b, float* y, bool relu) {
   constexpr int O = 8 * NV;
   v8 a[P][NV];
@@ -46,16 +95,26 @@ inline void layer_rows(int in, int ldx, const float* x0, const float* wt, const 
   for (int p = 0; p < P; ++p)
 #pragma GCC unroll 16
     for (int q = 0; q < NV; ++q) a[p][q] = ld8(b + 8 * q);
-  for (int i = 0; i < in; ++i) {
+  alignas(32) int idx[kMaxWidth + 8];  // the inputs summed, ascending
+  int n = 0;
+  if (Sparse) {  // branch-free compaction (a bit loop mispredicts): 8 slots written, popcount kept
+    for (int i0 = 0; i0 < in; i0 += 8) {
+      const unsigned bits = nonzero_bits<P>(x0 + i0, ldx);
+      vi8 sel;
+      __builtin_memcpy(&sel, kSetBits.v[bits], sizeof(sel));
+      sel += i0;
+      __builtin_memcpy(idx + n, &sel, sizeof(sel));
+      n += __builtin_popcount(bits);
+    }
+  }
+  for (int j = 0; j < (Sparse ? n : in); ++j) {
+    const int i = Sparse ? idx[j] : j;
     const float* wi = wt + i * O;
-    v8 w[NV];
-#pragma GCC unroll 16
-    for (int q = 0; q < NV; ++q) w[q] = ld8(wi + 8 * q);
 #pragma GCC unroll 16
     for (int p = 0; p < P; ++p) {
       const v8 u = bcast(x0[p * ldx + i]);
 #pragma GCC unroll 16
-      for (int q = 0; q < NV; ++q) a[p][q] += u * w[q];
+      for (int q = 0; q < NV; ++q) a[p][q] += u * ld8(wi + 8 * q);
     }
   }
 #pragma GCC unroll 16
@@ -65,23 +124,30 @@ inline void layer_rows(int in, int ldx, const float* x0, const float* wt, const 
 }
 
 // y (S, 8 NV) = relu?(x (S, in) @ wt (in, 8 NV) + b), P samples at a time, the rest one by one
-template <int NV, int P>
+template <int NV, int P, bool Sparse = false>
 inline void layer_fixed(int S, int in, int ldx, const float* x, const float* wt, const float* b, float* y, bool relu) {
   constexpr int O = 8 * NV;
   int s = 0;
-  for (; s + P <= S; s += P) layer_rows<NV, P>(in, ldx, x + s * ldx, wt, b, y + s * O, relu);
-  for (; s < S; ++s) layer_rows<NV, 1>(in, ldx, x + s * ldx, wt, b, y + s * O, relu);
+  for (; s + P <= S; s += P) layer_rows<NV, P, Sparse>(in, ldx, x + s * ldx, wt, b, y + s * O, relu);
+  for (; s < S; ++s) layer_rows<NV, 1, Sparse>(in, ldx, x + s * ldx, wt, b, y + s * O, relu);
 }
 
 // 32 outputs (NV = 4): blocks of 3 samples (12 chains: the 4-cycle FMA latency is not the bound,
 // as it is with 8), the rest in blocks of 2 (S = 3k + 1 as 3(k - 1) + 2 + 2), so no sample runs alone
+template <bool Sparse = false>
 inline void layer_32(int S, int in, int ldx, const float* x, const float* wt, const float* b, float* y, bool relu) {
+  if (Sparse) {  // blocks of 2 (8 chains: 12 accumulators, 4 weight vectors and u would not fit in 16 registers)
+    int s = 0;
+    for (; s + 2 <= S; s += 2) layer_rows<4, 2, true>(in, ldx, x + s * ldx, wt, b, y + s * 32, relu);
+    if (s < S) layer_rows<4, 1, true>(in, ldx, x + s * ldx, wt, b, y + s * 32, relu);
+    return;
+  }
   int n3 = S / 3;
   if (S % 3 == 1 && n3 > 0) --n3;
   int s = 0;
-  for (int j = 0; j < n3; ++j, s += 3) layer_rows<4, 3>(in, ldx, x + s * ldx, wt, b, y + s * 32, relu);
-  for (; s + 2 <= S; s += 2) layer_rows<4, 2>(in, ldx, x + s * ldx, wt, b, y + s * 32, relu);
-  if (s < S) layer_rows<4, 1>(in, ldx, x + s * ldx, wt, b, y + s * 32, relu);
+  for (int j = 0; j < n3; ++j, s += 3) layer_rows<4, 3, Sparse>(in, ldx, x + s * ldx, wt, b, y + s * 32, relu);
+  for (; s + 2 <= S; s += 2) layer_rows<4, 2, Sparse>(in, ldx, x + s * ldx, wt, b, y + s * 32, relu);
+  if (s < S) layer_rows<4, 1, Sparse>(in, ldx, x + s * ldx, wt, b, y + s * 32, relu);
 }
 
 inline float hsum8(v8 v) {
@@ -140,14 +206,16 @@ inline void layer_generic(int S, int in, int ldx, int out, const float* x, const
   }
 }
 
-// y (S, o) = relu?(x (S, in) @ wt + b) with wt (in, o) and w (o, in) the same weight in both layouts
+// y (S, o) = relu?(x (S, in) @ wt + b) with wt (in, o) and w (o, in) the same weight in both layouts;
+// sparse: x is a ReLU's output and wt finite (layer_rows skips the inputs that are 0 in a whole block)
 inline void layer(int S, int in, int o, const float* x, const float* wt, const float* w, const float* b, float* y, bool relu,
-                  int ldx = 0) {
+                  int ldx = 0, bool sparse = false) {
   if (ldx == 0) ldx = in;  // x rows: ldx floats apart (the first layer reads a slice of z)
-  if (o == 32) layer_32(S, in, ldx, x, wt, b, y, relu);
-  else if (o == 64) layer_fixed<8, 1>(S, in, ldx, x, wt, b, y, relu);
-  else if (o == 16) layer_fixed<2, 4>(S, in, ldx, x, wt, b, y, relu);
-  else if (o == 8) layer_fixed<1, 8>(S, in, ldx, x, wt, b, y, relu);
+  sparse = sparse && in % 8 == 0 && !g_reference;
+  if (o == 32) (sparse ? layer_32<true> : layer_32<false>)(S, in, ldx, x, wt, b, y, relu);
+  else if (o == 64) (sparse ? layer_fixed<8, 1, true> : layer_fixed<8, 1, false>)(S, in, ldx, x, wt, b, y, relu);
+  else if (o == 16) (sparse ? layer_fixed<2, 4, true> : layer_fixed<2, 4, false>)(S, in, ldx, x, wt, b, y, relu);
+  else if (o == 8) (sparse ? layer_fixed<1, 8, true> : layer_fixed<1, 8, false>)(S, in, ldx, x, wt, b, y, relu);
   else if (o < 8 && in == 32) layer_narrow<4>(S, ldx, o, x, w, b, y, relu);
   else if (o < 8 && in == 64) layer_narrow<8>(S, ldx, o, x, w, b, y, relu);
   else if (o < 8 && in == 16) layer_narrow<2>(S, ldx, o, x, w, b, y, relu);
@@ -163,12 +231,94 @@ inline void mlp_block(const Mlp& m, int S, const float* x, float* out) {
     const int in = (int)m.dims[l], o = (int)m.dims[l + 1];
     const bool last = l == m.n_layers - 1;
     float* y = last ? out : buf[l & 1];
-    layer(S, in, o, cur, m.wt[l], m.w[l], m.b[l], y, !last, l ? in : m.ldx);
+    layer(S, in, o, cur, m.wt[l], m.w[l], m.b[l], y, !last, l ? in : m.ldx, l > 0 && m.finite);
     cur = y;
   }
 }
 
 inline float sigmoid(float x) { return 1.0f / (1.0f + std::exp(-x)); }
+
+// y[i] = sigmoid(x[i]) for i < n, the same floats as sigmoid(): eight at a time where the vector
+// expf below reproduces the libm's bit for bit (checked once per process on a spread of inputs),
+// else (or for the tail, and for |x| in the libm's special-case range) one by one
+void sigmoid_n(const float* x, float* y, int n);
+
+#if defined(__AVX2__) && defined(__FMA__)
+// glibc's expf (sysdeps/ieee754/flt-32/e_expf.c, the FMA build that x86-64 CPUs with FMA run:
+// 2^(k/32) from a 32-entry table times a cubic in double) for 4 lanes; lanes in its special-case
+// range (|x| >~ 88, inf, NaN) are flagged in *special and left to the scalar call
+alignas(32) const uint64_t kExp2fTab[32] = {
+    0x3ff0000000000000, 0x3fefd9b0d3158574, 0x3fefb5586cf9890f, 0x3fef9301d0125b51, 0x3fef72b83c7d517b,
+    0x3fef54873168b9aa, 0x3fef387a6e756238, 0x3fef1e9df51fdee1, 0x3fef06fe0a31b715, 0x3feef1a7373aa9cb,
+    0x3feedea64c123422, 0x3feece086061892d, 0x3feebfdad5362a27, 0x3feeb42b569d4f82, 0x3feeab07dd485429,
+    0x3feea47eb03a5585, 0x3feea09e667f3bcd, 0x3fee9f75e8ec5f74, 0x3feea11473eb0187, 0x3feea589994cce13,
+    0x3feeace5422aa0db, 0x3feeb737b0cdc5e5, 0x3feec49182a3f090, 0x3feed503b23e255d, 0x3feee89f995ad3ad,
+    0x3feeff76f2fb5e47, 0x3fef199bdd85529c, 0x3fef3720dcef9069, 0x3fef5818dcfba487, 0x3fef7c97337b9b5f,
+    0x3fefa4afa2a490da, 0x3fefd0765b6e4540};
+
+inline __m256d as_pd(uint64_t u) { double d; __builtin_memcpy(&d, &u, 8); return _mm256_set1_pd(d); }
+
+inline __m128 expf4(__m128 x) {
+  const __m256d inv_ln2_n = as_pd(0x40471547652b82feull), shift = as_pd(0x4338000000000000ull);
+  const __m256d c0 = as_pd(0x3ebc6af84b912394ull), c1 = as_pd(0x3f2ebfce50fac4f3ull), c2 = as_pd(0x3f962e42ff0c52d6ull);
+  const __m256d xd = _mm256_cvtps_pd(x);
+  const __m256d z = _mm256_fmadd_pd(inv_ln2_n, xd, shift);
+  const __m256i ki = _mm256_castpd_si256(z);
+  const __m256d kd = _mm256_sub_pd(z, shift);
+  const __m256d r = _mm256_fmsub_pd(inv_ln2_n, xd, kd);
+  const __m256i tab = _mm256_i64gather_epi64((const long long*)kExp2fTab, _mm256_and_si256(ki, _mm256_set1_epi64x(31)), 8);
+  const __m256d sc = _mm256_castsi256_pd(_mm256_add_epi64(tab, _mm256_slli_epi64(ki, 47)));
+  const __m256d p = _mm256_fmadd_pd(c0, r, c1);
+  const __m256d r2 = _mm256_mul_pd(r, r);
+  __m256d q = _mm256_fmadd_pd(r, c2, _mm256_set1_pd(1.0));
+  q = _mm256_fmadd_pd(p, r2, q);
+  return _mm256_cvtpd_ps(_mm256_mul_pd(q, sc));
+}
+
+inline void sigmoid8(const float* x, float* y) {
+  const __m256 nx = _mm256_xor_ps(_mm256_loadu_ps(x), _mm256_set1_ps(-0.0f));
+  const __m256 e = _mm256_set_m128(expf4(_mm256_extractf128_ps(nx, 1)), expf4(_mm256_castps256_ps128(nx)));
+  const __m256 one = _mm256_set1_ps(1.0f);
+  _mm256_storeu_ps(y, _mm256_div_ps(one, _mm256_add_ps(one, e)));
+}
+
+// lanes outside glibc's main path ((bits >> 20) & 0x7ff > 0x42a): those get the scalar call
+inline bool special8(const float* x) {
+  const __m256i top = _mm256_and_si256(_mm256_srli_epi32(_mm256_castps_si256(_mm256_loadu_ps(x)), 20), _mm256_set1_epi32(0x7ff));
+  return !_mm256_testz_si256(_mm256_cmpgt_epi32(top, _mm256_set1_epi32(0x42a)), _mm256_set1_epi32(-1));
+}
+
+bool vector_sigmoid_ok() {  // the vector path against the scalar one (libm) on 2^20 + 2 inputs
+  alignas(32) float x[8], a[8];
+  for (uint32_t i = 0; i < (1u << 17); ++i) {
+    for (int j = 0; j < 8; ++j) {
+      const uint32_t u = (i * 8 + j) * 4093u;  // a spread over every exponent and both signs
+      __builtin_memcpy(&x[j], &u, 4);
+      if ((i * 8 + j) % 2 == 0) x[j] = (float)((int)(i * 8 + j) - (1 << 19)) * (100.0f / (1 << 19));  // dense in [-100, 100]
+    }
+    if (special8(x)) continue;
+    sigmoid8(x, a);
+    for (int j = 0; j < 8; ++j) {
+      const float b = sigmoid(x[j]);
+      if (__builtin_memcmp(&a[j], &b, 4) != 0) return false;
+    }
+  }
+  return true;
+}
+
+void sigmoid_n(const float* x, float* y, int n) {
+  static const bool ok = vector_sigmoid_ok();  // thread-safe one-time initialisation
+  int i = 0;
+  if (ok && !g_reference)
+    for (; i + 8 <= n; i += 8) {
+      if (special8(x + i)) for (int j = 0; j < 8; ++j) y[i + j] = sigmoid(x[i + j]);
+      else sigmoid8(x + i, y + i);
+    }
+  for (; i < n; ++i) y[i] = sigmoid(x[i]);
+}
+#else
+void sigmoid_n(const float* x, float* y, int n) { for (int i = 0; i < n; ++i) y[i] = sigmoid(x[i]); }
+#endif
 
 struct Feat {
   int n_levels, dim;
@@ -262,14 +412,27 @@ struct TreeArgs {
 };
 
 namespace {
-Mlp to_mlp(const MlpArgs& a) { return Mlp{(int)a.n_layers, a.dims, a.wt, a.w, a.b, (int)a.x_off, (int)a.ldx}; }
+Mlp to_mlp(const MlpArgs& a) {
+  bool finite = true;
+  for (int64_t l = 1; l < a.n_layers; ++l)
+    for (int64_t i = 0; i < a.dims[l] * a.dims[l + 1]; ++i) finite = finite && std::isfinite(a.wt[l][i]);
+  return Mlp{(int)a.n_layers, a.dims, a.wt, a.w, a.b, (int)a.x_off, (int)a.ldx, finite};
+}
 Feat to_feat(const FeatArgs& a) { return Feat{(int)a.n_levels, (int)a.dim, a.weight, a.rows, a.sub}; }
 Tree to_tree(const TreeArgs& a) { return Tree{(int)a.depth, (int)a.start_level, a.n_nodes, a.children, a.bmin, a.size}; }
 }  // namespace
 
 extern "C" {
 
-int ngel_abi_version() { return 2; }
+int ngel_abi_version() { return 3; }
+
+// on != 0: the reference arithmetic (dense layers, libm sigmoids) until called again with 0
+void ngel_set_reference(int64_t on) { g_reference = on != 0; }
+
+// y (n,) = sigmoid(x (n,)) as the kernels compute it (the vector path where it serves)
+void ngel_sigmoid(int64_t n, const float* x, float* y) {
+  for (int64_t i = 0; i < n; i += 1 << 20) sigmoid_n(x + i, y + i, (int)(n - i < (1 << 20) ? n - i : 1 << 20));
+}
 
 // All finest voxels crossed by rays [t_near, t_far] (ray-grouped, front to back). Writes at most
 // cap hits; returns the number of hits (> cap: nothing past cap was written, call again).
@@ -349,7 +512,9 @@ void ngel_render(const TreeArgs* ta, const FeatArgs* fa, const MlpArgs* occ_a, c
   const float* bmin_f = tr.bmin[tr.depth];
   alignas(64) float z[kMaxBlock * kMaxWidth];
   alignas(64) float zc[kMaxBlock * kMaxWidth];
-  float oc[kMaxBlock], cc[kMaxBlock * 8], wk[kMaxBlock], ux[kMaxBlock], uy[kMaxBlock], uz[kMaxBlock], ts[kMaxBlock];
+  float oc[kMaxBlock], so[kMaxBlock], cc[kMaxBlock * 8], wk[kMaxBlock], ux[kMaxBlock], uy[kMaxBlock], uz[kMaxBlock], ts[kMaxBlock];
+  float frac[kMaxBlock];  // stratum midpoints in [0, 1]
+  for (int k = 0; k < K; ++k) frac[k] = ((float)k + 0.5f) / (float)K;
   RayCursor c;
   for (int64_t r = 0; r < n; ++r) {
     const float* ro = o + 3 * r;
@@ -364,18 +529,18 @@ void ngel_render(const TreeArgs* ta, const FeatArgs* fa, const MlpArgs* occ_a, c
       const float ax = (ro[0] - vm[0]) * voxel_size_inv, ay = (ro[1] - vm[1]) * voxel_size_inv, az = (ro[2] - vm[2]) * voxel_size_inv;
       const float bx = rd[0] * voxel_size_inv, by = rd[1] * voxel_size_inv, bz = rd[2] * voxel_size_inv;
       for (int k = 0; k < K; ++k) {
-        const float frac = ((float)k + 0.5f) / (float)K;
-        const float t = t_in + frac * (t_out - t_in);
+        const float t = t_in + frac[k] * (t_out - t_in);
         ts[k] = t;
-        ux[k] = std::fmin(std::fmax(ax + bx * t, 0.f), 1.f);
-        uy[k] = std::fmin(std::fmax(ay + by * t, 0.f), 1.f);
-        uz[k] = std::fmin(std::fmax(az + bz * t, 0.f), 1.f);
+        ux[k] = clamp01(ax + bx * t);
+        uy[k] = clamp01(ay + by * t);
+        uz[k] = clamp01(az + bz * t);
       }
       interp_block(f, v, (int)K, ux, uy, uz, z);
       mlp_block(mo, (int)K, z, oc);
+      sigmoid_n(oc, so, (int)K);
       int nk = 0;
       for (int k = 0; k < K; ++k) {
-        const float oo = sigmoid(oc[k]);
+        const float oo = so[k];
         const float w = (float)trans * oo;
         trans *= 1.0 - (double)min_f(oo, clamp_hi);
         dep += w * ts[k];
@@ -388,8 +553,9 @@ void ngel_render(const TreeArgs* ta, const FeatArgs* fa, const MlpArgs* occ_a, c
       }
       if (nk) {
         mlp_block(mc, nk, zc, cc);
-        for (int q = 0; q < nk; ++q) {
-          cr += wk[q] * sigmoid(cc[3 * q]); cg += wk[q] * sigmoid(cc[3 * q + 1]); cb += wk[q] * sigmoid(cc[3 * q + 2]);
+        sigmoid_n(cc, cc, 3 * nk);
+        for (int q = 0; q < nk; ++q) {  // fused as GCC contracts the sum of earlier versions (sigmoid inline)
+          cr = fma_f(wk[q], cc[3 * q], cr); cg = fma_f(wk[q], cc[3 * q + 1], cg); cb = fma_f(wk[q], cc[3 * q + 2], cb);
         }
       }
       nd += K;
@@ -415,7 +581,7 @@ inline void mlp_forward_keep(const Mlp& m, int B, const float* x, float* acts) {
   for (int l = 0; l < m.n_layers; ++l) {
     float* y = acts + l * kB * kMaxWidth;
     layer(B, (int)m.dims[l], (int)m.dims[l + 1], cur, m.wt[l], m.w[l], m.b[l], y, l < m.n_layers - 1,
-          l ? (int)m.dims[l] : m.ldx);
+          l ? (int)m.dims[l] : m.ldx, l > 0 && m.finite);
     cur = y;
   }
 }
@@ -625,7 +791,8 @@ inline void mlp_forward_layers(const Mlp& m, int S, const float* x, float (*buf)
   for (int l = 0; l < m.n_layers; ++l) {
     const bool last = l == m.n_layers - 1;
     float* y = last ? out : buf[l];
-    layer(S, (int)m.dims[l], (int)m.dims[l + 1], cur, m.wt[l], m.w[l], m.b[l], y, !last, l ? (int)m.dims[l] : m.ldx);
+    layer(S, (int)m.dims[l], (int)m.dims[l + 1], cur, m.wt[l], m.w[l], m.b[l], y, !last, l ? (int)m.dims[l] : m.ldx,
+          l > 0 && m.finite);
     cur = y;
   }
 }

@@ -24,6 +24,7 @@ MAX_WIDTH = 128  # kernels.cpp kMaxWidth
 MAX_BLOCK = 64  # kernels.cpp kMaxBlock (samples per voxel hit)
 MAX_LEVELS = 8  # feature levels (kernels.cpp: corner weights of one sample in a (8 * 8) array)
 MIN_SPLIT = 256  # rays (or hits) per thread below which one thread does the work
+CHUNKS_PER_THREAD = 16  # render: ray chunks per thread, handed out in order to the first free thread
 
 _P = ctypes.c_void_p
 
@@ -154,6 +155,23 @@ def _run_split(n: int, fn, groups: torch.Tensor | None = None) -> list:
     return [f.result() for f in futs]
 
 
+def _run_chunks(n: int, fn, per_thread: int = CHUNKS_PER_THREAD) -> None:
+    """fn(lo, hi) over chunks of range(n), ``per_thread`` chunks per thread of ``_threads()``
+    (at least ``MIN_SPLIT`` items each), taken in order by whichever pool thread is free: the
+    threads finish together where the work per item is uneven (the rays of a view: many miss
+    everything, some cross many voxels)."""
+    global _pool
+    threads = min(_threads(), max(1, n // MIN_SPLIT))
+    if threads <= 1:
+        fn(0, n)
+        return
+    if _pool is None or _pool._max_workers < threads:
+        _pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="ngel-native")
+    size = max(MIN_SPLIT, -(-n // (threads * per_thread)))
+    for f in [_pool.submit(fn, lo, min(n, lo + size)) for lo in range(0, n, size)]:
+        f.result()
+
+
 def traverse(octree: Octree, origins: torch.Tensor, dirs: torch.Tensor, t_near: torch.Tensor, t_far: torch.Tensor,
              start_nodes: int = 64):
     """Native :func:`ngel.render.sampling.traverse_torch` (same hits, same order, same floats):
@@ -241,7 +259,7 @@ def render(octree: Octree, features: CornerFeatures, decoders: nn.Module, origin
                         inv, min_transmittance, min_weight, _ptr(depth) + 4 * lo, _ptr(acc) + 4 * lo,
                         _ptr(rgb) + 12 * lo, _ptr(var) + 4 * lo, _ptr(nd) + 8 * lo)
 
-    _run_split(n, part)
+    _run_chunks(n, part)
     return depth, rgb, acc, var, nd
 
 
