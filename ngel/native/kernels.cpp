@@ -463,7 +463,7 @@ void ngel_occupancy(const FeatArgs* fa, const MlpArgs* ma, int64_t H, int64_t K,
     const float* uh = u + h * 3 * K;
     interp_block(f, voxel[h], (int)K, uh, uh + K, uh + 2 * K, z);
     mlp_block(m, (int)K, z, o);
-    for (int64_t k = 0; k < K; ++k) occ[h * K + k] = sigmoid(o[k]);
+    sigmoid_n(o, occ + h * K, (int)K);
   }
 }
 
@@ -488,8 +488,9 @@ void ngel_occupancy_stop(const FeatArgs* fa, const MlpArgs* ma, int64_t H, int64
     const float* uh = u + h * 3 * K;
     interp_block(f, voxel[h], (int)K, uh, uh + K, uh + 2 * K, z);
     mlp_block(m, (int)K, z, o);
+    sigmoid_n(o, o, (int)K);
     for (int64_t k = 0; k < K; ++k) {
-      const float oo = sigmoid(o[k]);
+      const float oo = o[k];
       occ[h * K + k] = oo;
       log_t += (double)std::log1p(-min_f(oo, clamp_hi));
     }
@@ -710,10 +711,8 @@ void ngel_decode_fwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* co
     }
     mlp_block(mo, B, zb, oo);
     mlp_block(mc, B, zb, cc);
-    for (int b = 0; b < B; ++b) {
-      occ[s0 + b] = sigmoid(oo[b]);
-      for (int c = 0; c < 3; ++c) rgb[3 * (s0 + b) + c] = sigmoid(cc[3 * b + c]);
-    }
+    sigmoid_n(oo, occ + s0, B);
+    sigmoid_n(cc, rgb + 3 * s0, 3 * B);
   }
 }
 
@@ -839,9 +838,10 @@ int64_t ngel_train_fwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* 
     const float* uh = u + h * 3 * K;
     interp_block(f, voxel[h], (int)K, uh, uh + K, uh + 2 * K, z);
     mlp_forward_layers(mo, (int)K, z, buf, o);
+    sigmoid_n(o, o, (int)K);
     for (int64_t k = 0; k < K; ++k) {
       const int64_t s = h * K + k;
-      const float oo = sigmoid(o[k]);
+      const float oo = o[k];
       const float T = (float)tr;
       const float w = T * oo;
       occ_all[s] = oo;
@@ -872,14 +872,15 @@ int64_t ngel_train_fwd(const FeatArgs* fa, const MlpArgs* occ_a, const MlpArgs* 
       const int wd = (int)mc.dims[l + 1];
       std::memcpy(k_ac + cap * off_c[l] + s0 * wd, buf[l], sizeof(float) * wd * B);
     }
+    sigmoid_n(cc, cc, 3 * B);
     for (int b = 0; b < B; ++b) {
       const int64_t q = s0 + b;
       const int64_t r = hit_ray[k_idx[q] / K];
       const float w = k_tr[q] * k_occ[q];
       for (int c = 0; c < 3; ++c) {
-        const float cv = sigmoid(cc[3 * b + c]);
+        const float cv = cc[3 * b + c];
         k_rgb[3 * q + c] = cv;
-        rgb[3 * r + c] += w * cv;
+        rgb[3 * r + c] = fma_f(w, cv, rgb[3 * r + c]);  // as earlier versions compiled w * cv + rgb
       }
     }
   }
