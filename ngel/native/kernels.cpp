@@ -338,25 +338,37 @@ inline void prefetch_corners(const Feat& f, int64_t v, const float* table) {
   for (int c = 0; c < 8 * f.n_levels; ++c) __builtin_prefetch(table + rows[c] * f.dim);
 }
 
-// D = 8: one corner feature row is one v8; the voxel's 8 corners stay in registers
+// D = 8: one corner feature row is one v8; the voxel's 8 corners stay in registers. The corner
+// weights are computed 8 samples at a time (the same float operations per sample as one by one)
 inline void interp8(const Feat& f, int64_t v, int S, const float* ux, const float* uy, const float* uz, float* z) {
   const int64_t* rows = f.rows + v * 8 * f.n_levels;
   const float* sub = f.sub + v * 3 * f.n_levels;
+  const bool multi = f.n_levels > 1;
+  const int SV = (S + 7) & ~7;
+  alignas(32) float p[3][kMaxBlock];  // u, padded to whole vectors (the pad lanes' weights are not used)
+  for (int s = 0; s < SV; ++s) {
+    p[0][s] = s < S ? ux[s] : 0.f; p[1][s] = s < S ? uy[s] : 0.f; p[2][s] = s < S ? uz[s] : 0.f;
+  }
+  alignas(32) float wc[8][kMaxBlock];  // corner c's weight per sample
+  const v8 one = bcast(1.0f);
   for (int j = 0; j < f.n_levels; ++j) {
     v8 fc[8];
 #pragma GCC unroll 8
     for (int c = 0; c < 8; ++c) fc[c] = ld8(f.weight + rows[8 * j + c] * 8);
-    const float scale = 1.0f / (float)(1 << j);
-    const float sx = sub[3 * j], sy = sub[3 * j + 1], sz = sub[3 * j + 2];
-    const bool multi = f.n_levels > 1;
-    for (int s = 0; s < S; ++s) {
-      float x1 = ux[s], y1 = uy[s], z1 = uz[s];
+    const v8 scale = bcast(1.0f / (float)(1 << j));
+    const v8 sx = bcast(sub[3 * j]), sy = bcast(sub[3 * j + 1]), sz = bcast(sub[3 * j + 2]);
+    for (int s0 = 0; s0 < SV; s0 += 8) {
+      v8 x1 = ld8(p[0] + s0), y1 = ld8(p[1] + s0), z1 = ld8(p[2] + s0);
       if (multi) { x1 = (sx + x1) * scale; y1 = (sy + y1) * scale; z1 = (sz + z1) * scale; }
-      const float x0 = 1 - x1, y0 = 1 - y1, z0 = 1 - z1;
-      const float a0 = x0 * y0, a1 = x0 * y1, a2 = x1 * y0, a3 = x1 * y1;
+      const v8 x0 = one - x1, y0 = one - y1, z0 = one - z1;
+      const v8 a0 = x0 * y0, a1 = x0 * y1, a2 = x1 * y0, a3 = x1 * y1;
+      st8(wc[0] + s0, a0 * z0); st8(wc[1] + s0, a0 * z1); st8(wc[2] + s0, a1 * z0); st8(wc[3] + s0, a1 * z1);
+      st8(wc[4] + s0, a2 * z0); st8(wc[5] + s0, a2 * z1); st8(wc[6] + s0, a3 * z0); st8(wc[7] + s0, a3 * z1);
+    }
+    for (int s = 0; s < S; ++s) {
       v8 acc = j ? ld8(z + 8 * s) : v8{};
-      acc += (a0 * z0) * fc[0]; acc += (a0 * z1) * fc[1]; acc += (a1 * z0) * fc[2]; acc += (a1 * z1) * fc[3];
-      acc += (a2 * z0) * fc[4]; acc += (a2 * z1) * fc[5]; acc += (a3 * z0) * fc[6]; acc += (a3 * z1) * fc[7];
+      acc += wc[0][s] * fc[0]; acc += wc[1][s] * fc[1]; acc += wc[2][s] * fc[2]; acc += wc[3][s] * fc[3];
+      acc += wc[4][s] * fc[4]; acc += wc[5][s] * fc[5]; acc += wc[6][s] * fc[6]; acc += wc[7][s] * fc[7];
       st8(z + 8 * s, acc);
     }
   }
