@@ -4,7 +4,7 @@
 
 #include <cmath>
 #include <cstring>
-#if defined(__AVX2__) && defined(__FMA__)
+#ifdef __AVX__
 #include <immintrin.h>
 #endif
 
@@ -158,11 +158,37 @@ inline float hsum8(v8 v) {
   return r;
 }
 
-// narrow output (out < 8), in = 8 NI: per sample and output a dot product over NI vectors
+// narrow output (out < 8), in = 8 NI: per sample and output a dot product over NI vectors, its
+// 8 lanes summed as hsum8 sums them (with AVX: 8 samples' sums at once, by the same pairs)
 template <int NI>
 inline void layer_narrow(int S, int ldx, int out, const float* x, const float* w, const float* b, float* y, bool relu) {
   constexpr int IN = 8 * NI;
-  for (int s = 0; s < S; ++s) {
+  int s = 0;
+#ifdef __AVX__
+  for (; s + 8 <= S; s += 8) {
+    for (int j = 0; j < out; ++j) {
+      const float* wj = w + j * IN;
+      __m256 a[8];
+#pragma GCC unroll 8
+      for (int p = 0; p < 8; ++p) {
+        const float* xs = x + (s + p) * ldx;
+        v8 acc = ld8(xs) * ld8(wj);
+#pragma GCC unroll 16
+        for (int q = 1; q < NI; ++q) acc += ld8(xs + 8 * q) * ld8(wj + 8 * q);
+        a[p] = (__m256)acc;
+      }
+      // lane sums ((t0 + t1) + (t2 + t3)) + ((t4 + t5) + (t6 + t7)) of the 8 samples
+      const __m256 g0 = _mm256_hadd_ps(_mm256_hadd_ps(a[0], a[1]), _mm256_hadd_ps(a[2], a[3]));
+      const __m256 g1 = _mm256_hadd_ps(_mm256_hadd_ps(a[4], a[5]), _mm256_hadd_ps(a[6], a[7]));
+      const __m128 r0 = _mm_add_ps(_mm256_castps256_ps128(g0), _mm256_extractf128_ps(g0, 1));
+      const __m128 r1 = _mm_add_ps(_mm256_castps256_ps128(g1), _mm256_extractf128_ps(g1, 1));
+      alignas(32) float v[8];
+      _mm256_store_ps(v, _mm256_add_ps(_mm256_set_m128(r1, r0), _mm256_set1_ps(b[j])));
+      for (int p = 0; p < 8; ++p) y[(s + p) * out + j] = relu && v[p] < 0.f ? 0.f : v[p];
+    }
+  }
+#endif
+  for (; s < S; ++s) {
     const float* xs = x + s * ldx;
     v8 xv[NI];
 #pragma GCC unroll 16
