@@ -12,6 +12,7 @@ import functools
 
 import numpy as np
 
+from ngel.geometry.camera import pixel_dirs, project
 from ngel.types import Intrinsics
 
 
@@ -20,8 +21,9 @@ def _depth_pixel_dirs(K_depth: Intrinsics, h: int, w: int) -> tuple[np.ndarray, 
     """x (1, W) and y (H, 1), float64, read-only: the unit-z direction through depth pixel (u, v) is
     ``(x[0, u], y[v, 0], 1)``, as :func:`~ngel.geometry.camera.pixel_dirs` computes it; the same for
     every frame of a sequence, built once."""
-    x = ((np.arange(w, dtype=np.float64) - K_depth.cx) / K_depth.fx)[None, :]
-    y = ((np.arange(h, dtype=np.float64) - K_depth.cy) / K_depth.fy)[:, None]
+    u, v = np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)
+    x = pixel_dirs(K_depth, u, np.zeros_like(u))[None, :, 0]
+    y = pixel_dirs(K_depth, np.zeros_like(v), v)[:, None, 1]
     for a in (x, y):
         a.setflags(write=False)
     return x, y
@@ -30,14 +32,14 @@ def _depth_pixel_dirs(K_depth: Intrinsics, h: int, w: int) -> tuple[np.ndarray, 
 def color_sample_coords(depth: np.ndarray, K_depth: Intrinsics, K_color: Intrinsics,
                         t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Colour-image pixel coordinates (map_x, map_y), float32 (H, W), of each depth pixel: the
-    point ``z * dir + t`` in the colour camera, projected (float64, one coordinate at a time)."""
+    point ``z * dir + t`` in the colour camera, projected (float64, one coordinate at a time: the float
+    operations of :func:`~ngel.geometry.camera.project` without the (H, W, 3) point array)."""
     h, w = depth.shape
     x, y = _depth_pixel_dirs(K_depth, h, w)
     ok = depth > 0
     if not ok.any():  # plane at infinity: the directions themselves
-        mx, my = K_color.fx * x + K_color.cx, K_color.fy * y + K_color.cy
-        return (np.broadcast_to(mx, (h, w)).astype(np.float32),
-                np.broadcast_to(my, (h, w)).astype(np.float32))
+        mx, my = project(K_color, np.stack(np.broadcast_arrays(x, y, np.ones((1, 1))), axis=-1))
+        return mx.astype(np.float32), my.astype(np.float32)
     z = depth.astype(np.float64)
     if not ok.all():  # holes: depth of the nearest pixel with depth
         from scipy.ndimage import distance_transform_edt
