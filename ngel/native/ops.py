@@ -138,20 +138,26 @@ def _threads() -> int:
     return max(1, torch.get_num_threads())
 
 
+def _pool_of(workers: int) -> ThreadPoolExecutor:
+    """The native thread pool, (re)built with at least ``workers`` threads."""
+    global _pool
+    if _pool is None or _pool._max_workers < workers:
+        _pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="ngel-native")
+    return _pool
+
+
 def _run_split(n: int, fn, groups: torch.Tensor | None = None) -> list:
     """fn(lo, hi) over ``_threads()`` contiguous parts of range(n) (ctypes releases the GIL);
     with ``groups`` (n,) non-decreasing, parts end only where the group changes."""
-    global _pool
     parts = min(_threads(), max(1, n // MIN_SPLIT))
     if parts <= 1:
         return [fn(0, n)]
-    if _pool is None or _pool._max_workers < parts:
-        _pool = ThreadPoolExecutor(max_workers=parts, thread_name_prefix="ngel-native")
+    pool = _pool_of(parts)
     bounds = [n * i // parts for i in range(parts + 1)]
     if groups is not None:  # move each inner bound to the start of its group
         inner = torch.searchsorted(groups, groups[torch.tensor(bounds[1:-1])]).tolist()
         bounds = [0, *inner, n]
-    futs = [_pool.submit(fn, bounds[i], bounds[i + 1]) for i in range(parts) if bounds[i + 1] > bounds[i]]
+    futs = [pool.submit(fn, bounds[i], bounds[i + 1]) for i in range(parts) if bounds[i + 1] > bounds[i]]
     return [f.result() for f in futs]
 
 
@@ -160,15 +166,13 @@ def _run_chunks(n: int, fn, per_thread: int = CHUNKS_PER_THREAD) -> None:
     (at least ``MIN_SPLIT`` items each), taken in order by whichever pool thread is free: the
     threads finish together where the work per item is uneven (the rays of a view: many miss
     everything, some cross many voxels)."""
-    global _pool
     threads = min(_threads(), max(1, n // MIN_SPLIT))
     if threads <= 1:
         fn(0, n)
         return
-    if _pool is None or _pool._max_workers < threads:
-        _pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="ngel-native")
+    pool = _pool_of(threads)
     size = max(MIN_SPLIT, -(-n // (threads * per_thread)))
-    for f in [_pool.submit(fn, lo, min(n, lo + size)) for lo in range(0, n, size)]:
+    for f in [pool.submit(fn, lo, min(n, lo + size)) for lo in range(0, n, size)]:
         f.result()
 
 
@@ -361,12 +365,10 @@ def _split_bounds(n: int, groups: torch.Tensor) -> list[tuple[int, int]]:
 
 def _run_parts(bounds: list[tuple[int, int]], fn) -> list:
     """fn(lo, hi) for each part, in the native thread pool (ctypes releases the GIL)."""
-    global _pool
     if len(bounds) <= 1:
         return [fn(lo, hi) for lo, hi in bounds]
-    if _pool is None or _pool._max_workers < len(bounds):
-        _pool = ThreadPoolExecutor(max_workers=len(bounds), thread_name_prefix="ngel-native")
-    return [f.result() for f in [_pool.submit(fn, lo, hi) for lo, hi in bounds]]
+    pool = _pool_of(len(bounds))
+    return [f.result() for f in [pool.submit(fn, lo, hi) for lo, hi in bounds]]
 
 
 _free_kept: list[list[torch.Tensor]] = []  # kept-sample buffers returned by a finished backward
