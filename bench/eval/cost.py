@@ -22,15 +22,12 @@ LATENCY_COLS = rf.LATENCY_COLS
 KF_COLS = rf.KF_COLS
 
 
-_read_table = rf.read_table
-
-
 def _pct(x: np.ndarray, q: float) -> float:
     return float(np.percentile(x, q)) if len(x) else float("nan")
 
 
 def kf_latency(path: str | Path) -> dict:
-    df = _read_table(Path(path), ("kf_id", "arrival_s", "integrated_s"))
+    df = rf.read_table(Path(path), ("kf_id", "arrival_s", "integrated_s"))
     arr = df.num("arrival_s")
     integ = df.num("integrated_s")
     order = np.argsort(arr, kind="stable")
@@ -55,7 +52,7 @@ def kf_latency(path: str | Path) -> dict:
 
 
 def schedule(path: str | Path) -> dict:
-    df = _read_table(Path(path), ("kf_id", "integrated_s", "first_block", "iters_before_next"))
+    df = rf.read_table(Path(path), ("kf_id", "integrated_s", "first_block", "iters_before_next"))
     num = df.num
     before, first = num("iters_before_next"), num("first_block")
     return {"sched_iters_before_next_mean": float(np.nanmean(before)) if len(df) else float("nan"),
@@ -64,7 +61,7 @@ def schedule(path: str | Path) -> dict:
 
 
 def tracking_time(path: str | Path) -> dict:
-    df = _read_table(Path(path), ("frame", "start_s", "end_s"))
+    df = rf.read_table(Path(path), ("frame", "start_s", "end_s"))
     dropped = np.nan_to_num(df.num("dropped"), nan=0.0) > 0  # no column: none dropped
     dt = df.num("end_s") - df.num("start_s")
     ok = ~dropped & np.isfinite(dt)
@@ -98,12 +95,12 @@ def latency_arrays(run_dir: str | Path) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     p = run_dir / rf.LATENCY_KF
     if p.is_file():
-        df = _read_table(p, ("arrival_s", "integrated_s"))
+        df = rf.read_table(p, ("arrival_s", "integrated_s"))
         lat = df.num("integrated_s") - df.num("arrival_s")
         out["latency_kf_ms"] = lat[~np.isnan(lat)] * 1000.0
     p = run_dir / rf.LATENCY
     if p.is_file():
-        df = _read_table(p, ("start_s", "end_s"))
+        df = rf.read_table(p, ("start_s", "end_s"))
         dt = df.num("end_s") - df.num("start_s")
         out["track_ms"] = dt[~np.isnan(dt)] * 1000.0
     return out
