@@ -18,7 +18,7 @@ PIP := $(BIN)/pip install -q --no-compile
 # import it as torch.optim's first optimiser did, ~900 modules with sympy), scipy.ndimage by the 7-Scenes colour
 # registration, SSIM, marching cubes and evo's metrics by the evaluation, pandas and its pyarrow glue by
 # `bench report` and the tables (skimage loads its submodules lazily: named by their module); the project's own modules are compiled
-# whole (compileall, 124 files).
+# whole (compileall).
 WARM_IMPORTS := torch numpy scipy scipy.ndimage cv2 open3d skimage skimage.metrics._structural_similarity \
                 skimage.measure._marching_cubes_lewiner pandas pyarrow.pandas_compat matplotlib yaml rich tqdm \
                 colorama evo.core.trajectory evo.core.metrics evo.core.sync \
