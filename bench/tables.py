@@ -354,15 +354,18 @@ ABLATION_LABELS = {(): "full", ("no-ft",): "w/o fine-tuning (no-ft)", ("no-adjus
 
 
 def _loop_values(r: RunInfo) -> dict[str, Any]:
-    """Loop-closing columns from metrics.json: stage 1 time, keyframe at which stage 2 finished,
+    """Loop-closing columns from metrics.json: stage 1 time, keyframe at which stage 2 finished and
+    whether it finished during the run or in the end-of-run drain (after the last frame),
     PSNR at the GT-aligned pose and the share of pixels without a sub-map for the headline protocol,
     and, beside a random headline, the every-k protocol's depth L1 / PSNR / no-sub-map share."""
     v: dict[str, Any] = {}
     lc = r.values.get("loop_closing") or []
     if isinstance(lc, list) and lc:
         v["stage1_ms"] = max(float(e.get("stage1_ms", 0.0)) for e in lc if isinstance(e, dict))
-        done = [e.get("stage2_done_at_keyframe") for e in lc if isinstance(e, dict) and e.get("stage2_done_at_keyframe") is not None]
-        v["stage2_done_kf"] = done[-1] if done else None
+        done = [e for e in lc if isinstance(e, dict) and e.get("stage2_done_at_keyframe") is not None]
+        v["stage2_done_kf"] = done[-1]["stage2_done_at_keyframe"] if done else None
+        at_end = done[-1].get("stage2_at_end") if done else None  # absent in runs before 2026-12-22
+        v["stage2_at_end"] = None if at_end is None else ("after the last frame" if at_end else "during the run")
     head = str(r.values.get("render_headline") or "")
     if "." in head:
         proto, pose = head.split(".", 1)
@@ -386,6 +389,7 @@ def build_ablation_ft(runs: list[RunInfo], synthetic: bool) -> Table:
                           Column("everyk_no_submap_pct", "every-k: no sub-map [% px]"), Column("ate_rmse_cm", "ATE [cm]"),
                           Column("n_submaps", "#sub-maps", "{:.0f}"), Column("map_mb", "Map [MB]"),
                           Column("stage1_ms", "Stage 1 [ms]", "{:.3f}"), Column("stage2_done_kf", "Stage 2 done at KF", "{:.0f}"),
+                          Column("stage2_at_end", "Stage 2 finished"),
                           Column("n_kf", "#KF", "{:.0f}"), Column("mapping_iters", "Mapping iters", "{:.0f}"),
                           Column("ft_iters", "of which fine-tuning", "{:.0f}")]
     sel = _latest_per([r for r in runs if r.mapper == "ngel"], lambda r: (r.setup, r.device, r.scene, r.ablations))

@@ -131,6 +131,23 @@ def test_loop_finetuning_runs_as_idle_units_and_finish_stop_leaves_it_pending():
     assert m.manager.loop_closing.schedule.pending == {0: pending - 1}  # stop: left undone
 
 
+@pytest.mark.parametrize("in_run", [True, False])
+def test_loop_log_says_whether_finetuning_finished_during_the_run_or_in_the_drain(in_run):
+    m, clock = _mapper(finish="drain", backfill="off")
+    for i in range(3):
+        clock.t = 0.5 * i
+        m.add_keyframe(_kf(i, 0.01 * i))
+    while m.work() is not None:
+        pass
+    moved = {i: se3.make(np.eye(3), np.array([0.01 * i + (0.2 if i == 2 else 0.0), 0.0, 0.0])) for i in range(3)}
+    m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, 30, moved))
+    while in_run and m.manager.loop_closing.schedule.pending:
+        m.work()
+    m.finish()
+    (ev,) = m.manager.loop_closing.log
+    assert ev.stage2_done_at_keyframe == 3 and ev.stage2_at_end is (not in_run)
+
+
 def test_finish_stop_still_integrates_the_last_keyframe_only():
     m, clock = _mapper(finish="stop", backfill="off", first_block_max=2)
     for i in range(3):

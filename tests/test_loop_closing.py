@@ -90,6 +90,7 @@ def test_loop_closing_stages_hooks_and_log():
     assert lc.finetune(5, lambda sid, n: None, n_keyframes=7) == 5 and lc.log[-1].stage2_s is None
     assert lc.finetune(5, lambda sid, n: None, n_keyframes=9) == 3
     assert lc.log[-1].stage2_done_at_keyframe == 9 and lc.log[-1].stage2_s >= 0 and seen[-1] == (LoopStage.FINETUNED, "mapper")
+    assert lc.log[-1].stage2_at_end is False  # finished by a step during the run, not the end-of-run drain
     ba = lc.local_ba([a], [0], {0: 0, 1: 0}, PoseUpdate(PoseUpdateKind.LOCAL_BA, 31, {1: _T(0.21), 5: _T()}))
     assert ba.applied == 1 and a.grown[-1] == (1, False) and len(lc.log) == 1  # local BA: no log entry, no growth
     off = LoopClosing(SubmapConfig(), VariantConfig(adjust=False), None, owner=None)

@@ -82,9 +82,9 @@ def test_loop_stage1_moves_submap_with_anchor_and_schedules_finetune():
     assert st.ft_pending_iters == 0 and st.ft_iters == rec.ft_iters_scheduled
     assert stages == [LoopStage.BEFORE, LoopStage.ADJUSTED, LoopStage.FINETUNED]
     (ev,) = st.loop_events  # the loop log gains the stage-2 fields once fine-tuning ran
-    assert ev.stage2_done_at_keyframe == 2 and ev.stage2_s >= 0
+    assert ev.stage2_done_at_keyframe == 2 and ev.stage2_s >= 0 and ev.stage2_at_end is True  # finish drained it
     assert list(ev.as_record()) == ["kind", "frame", "stage1_ms", "ft_submaps", "ft_iters_scheduled",
-                                    "max_rel_change_m", "stage2_s", "stage2_done_at_keyframe"]
+                                    "max_rel_change_m", "stage2_s", "stage2_done_at_keyframe", "stage2_at_end"]
     assert ev.as_record()["kind"] == "loop"
 
 

@@ -169,7 +169,7 @@ def test_tum_scene_key():
 
 def test_ablation_table_lists_loop_variants_with_stage_columns(tmp_path, capsys):
     runs = tmp_path / "runs"
-    loop = {"n_frames": 20, "loop_closing": [{"stage1_ms": 0.042, "stage2_done_at_keyframe": 13}]}
+    loop = {"n_frames": 20, "loop_closing": [{"stage1_ms": 0.042, "stage2_done_at_keyframe": 13, "stage2_at_end": True}]}
     for name, abl in (("full", []), ("noft", ["no-ft"]), ("noadj", ["no-adjust"]), ("single", ["single-map"])):
         make_run(runs, name, ablations=abl, metrics=dict(loop))
         evaluate_run(runs / name)
@@ -179,7 +179,7 @@ def test_ablation_table_lists_loop_variants_with_stage_columns(tmp_path, capsys)
     lines = [ln for ln in md.splitlines() if "(measured" in ln]
     assert [next(k for k in ("no-ft", "no-adjust", "single-map", "full") if k in ln) for ln in lines] == \
         ["full", "no-ft", "no-adjust", "single-map"]
-    assert all("0.042" in ln and "| 13 |" in ln for ln in lines)
+    assert all("0.042" in ln and "| 13 | after the last frame |" in ln for ln in lines)
     hdr = next(ln for ln in md.splitlines() if ln.startswith("| Method"))
     assert "PSNR @GT pose" in hdr and "Stage 1 [ms]" in hdr
 

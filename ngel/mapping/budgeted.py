@@ -71,6 +71,7 @@ class BudgetedMapper:
 
     def __init__(self, manager: SubmapManager, cfg: MapperConfig, clock: Clock, seed: int = 0) -> None:
         self.manager, self.cfg, self.clock = manager, cfg, clock
+        self._draining = False  # set by finish: the end-of-run drain
         self.inputs: MapperInput = manager.inputs  # FRAMES with train.final_from = frames (the manager's frame store)
         self.sched = Scheduler(cfg.schedule, cfg.train.iters_per_keyframe, clock)
         self._rng = np.random.default_rng(seed)
@@ -163,7 +164,8 @@ class BudgetedMapper:
         t0 = self.clock.now()
         loss = math.nan
         if unit.kind is WorkKind.FINETUNE:
-            n = self.manager.loop_closing.finetune(unit.iters, self._train_all, self.manager.n_keyframes)
+            n = self.manager.loop_closing.finetune(unit.iters, self._train_all, self.manager.n_keyframes,
+                                                   at_end=self._draining)
         else:
             assert unit.submap is not None and unit.kf_id is not None
             alone = unit.integrate and self.cfg.schedule.integrate_from == "keyframe"
@@ -185,6 +187,7 @@ class BudgetedMapper:
 
         n, me = torch.get_num_threads(), threading.get_ident()
         drain = self.cfg.schedule.finish == "drain"
+        self._draining = drain  # fine-tuning finished from here on is reported as done at the end
         while drain and self.work(extra=False) is not None:
             pass
         while (unit := self.sched.newest_integration()) is not None:  # stop: the last keyframe is still integrated

@@ -180,10 +180,11 @@ class LoopClosing:
             self._call_hook(LoopStage.FINETUNED, update)
         return rec
 
-    def finetune(self, budget: int, train: Callable[[int, int], Any], n_keyframes: int) -> int:
+    def finetune(self, budget: int, train: Callable[[int, int], Any], n_keyframes: int, at_end: bool = False) -> int:
         """Stage 2 step: up to ``budget`` scheduled iterations (:meth:`FinetuneSchedule.run`). When
-        the schedule empties, the last loop event gets its stage-2 time and keyframe count
-        (``n_keyframes``: keyframes mapped so far) and the hook its FINETUNED call."""
+        the schedule empties, the last loop event gets its stage-2 time, keyframe count (``n_keyframes``:
+        keyframes mapped so far) and ``at_end`` (this step is the end-of-run drain, after the last frame),
+        and the hook its FINETUNED call."""
         done = self.schedule.run(budget, train)
         if done and not self.schedule.pending and self.log:
             rec = self.log[-1]
@@ -191,7 +192,7 @@ class LoopClosing:
                 t1 = self._t_stage1_end[-1]
                 now = time.perf_counter()
                 self.log[-1] = dataclasses.replace(rec, stage2_s=now - (now if t1 is None else t1),
-                                                   stage2_done_at_keyframe=n_keyframes)
+                                                   stage2_done_at_keyframe=n_keyframes, stage2_at_end=at_end)
             if self._pending_loop is not None:
                 self._call_hook(LoopStage.FINETUNED, self._pending_loop)
                 self._pending_loop = None

@@ -198,16 +198,17 @@ class SubmapManager:
         st = sm.train(iters, window_ids=ids, lr_end=lr_end, rays=rays, exposure=exposure)
         self.iter_ms += st.iter_ms
 
-    def _finetune(self, budget: int) -> int:
-        """Up to ``budget`` scheduled fine-tuning iterations (loop-closing stage 2). Returns iterations run."""
-        return self.loop_closing.finetune(budget, self._train_all, self.n_keyframes)
+    def _finetune(self, budget: int, at_end: bool = False) -> int:
+        """Up to ``budget`` scheduled fine-tuning iterations (loop-closing stage 2; ``at_end``: the end-of-run
+        drain). Returns iterations run."""
+        return self.loop_closing.finetune(budget, self._train_all, self.n_keyframes, at_end=at_end)
 
     def finish(self, finetune: bool = True) -> None:
         """Pending fine-tuning (unless ``finetune`` is False), then ``train.final_iters`` (the final
         refinement, learning rates decayed to ``train.final_lr_end`` x; with ``train.final_from: frames``
         on the sub-map's keyframes and stored frames, :meth:`FrameStore.sample`)."""
         while finetune and self.loop_closing.schedule.pending:
-            self._finetune(10**9)
+            self._finetune(10**9, at_end=True)
         self._commit_frame()
         extra = self.cfg.train.final_iters
         if extra <= 0:

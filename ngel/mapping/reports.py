@@ -114,7 +114,8 @@ class PoseUpdateReport:
     ``frame`` of the update, stage-1 time [ms], sub-maps scheduled for fine-tuning, fine-tuning
     iterations then pending in total, the largest anchor-relative keyframe move [m]. In the mapper's
     loop log (``MapperStats.loop_events``) ``stage2_s`` [s] and ``stage2_done_at_keyframe`` are set once
-    the fine-tuning that was pending after this loop has run."""
+    the fine-tuning that was pending after this loop has run, and ``stage2_at_end`` says whether it was
+    finished by the end-of-run drain (after the last frame, ``Mapper.finish``) rather than during the sequence."""
 
     kind: PoseUpdateKind
     frame: int | None = None
@@ -125,6 +126,7 @@ class PoseUpdateReport:
     max_rel_change_m: float | None = None
     stage2_s: float | None = None
     stage2_done_at_keyframe: int | None = None
+    stage2_at_end: bool | None = None
 
     def as_record(self) -> dict[str, Any]:
         """JSON form: ``kind`` as its string, fields that are None left out."""
