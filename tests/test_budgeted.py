@@ -109,8 +109,8 @@ def test_keyframe_without_depth_is_skipped_and_not_scheduled():
     assert rep.skipped and not rep.scheduled and not m.has_work()
 
 
-def test_loop_finetuning_runs_as_idle_units_and_finish_stop_leaves_it_pending():
-    m, clock = _mapper(finish="stop", backfill="off")
+def _loop_after_three_keyframes(m: BudgetedMapper, clock: FakeClock) -> None:
+    """Three keyframes mapped to the end of their schedule, then a loop that moves keyframe 2 by 20 cm."""
     for i in range(3):
         clock.t = 0.5 * i
         m.add_keyframe(_kf(i, 0.01 * i))
@@ -118,6 +118,11 @@ def test_loop_finetuning_runs_as_idle_units_and_finish_stop_leaves_it_pending():
         pass
     moved = {i: se3.make(np.eye(3), np.array([0.01 * i + (0.2 if i == 2 else 0.0), 0.0, 0.0])) for i in range(3)}
     m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, 30, moved))
+
+
+def test_loop_finetuning_runs_as_idle_units_and_finish_stop_leaves_it_pending():
+    m, clock = _mapper(finish="stop", backfill="off")
+    _loop_after_three_keyframes(m, clock)
     pending = m.manager.loop_closing.schedule.pending[0]
     assert pending > 0 and m.has_work()
     seen, orig = [], m.manager.submaps[0].train
@@ -134,13 +139,7 @@ def test_loop_finetuning_runs_as_idle_units_and_finish_stop_leaves_it_pending():
 @pytest.mark.parametrize("in_run", [True, False])
 def test_loop_log_says_whether_finetuning_finished_during_the_run_or_in_the_drain(in_run):
     m, clock = _mapper(finish="drain", backfill="off")
-    for i in range(3):
-        clock.t = 0.5 * i
-        m.add_keyframe(_kf(i, 0.01 * i))
-    while m.work() is not None:
-        pass
-    moved = {i: se3.make(np.eye(3), np.array([0.01 * i + (0.2 if i == 2 else 0.0), 0.0, 0.0])) for i in range(3)}
-    m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, 30, moved))
+    _loop_after_three_keyframes(m, clock)
     while in_run and m.manager.loop_closing.schedule.pending:
         m.work()
     m.finish()
