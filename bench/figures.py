@@ -327,8 +327,8 @@ def loop_closure_figure(run_dir: str | Path, out: str | Path | None = None, loop
     evs = loop_events(run)
     if not evs:
         raise BenchError(f"{run / 'renders' / 'loop'}: no loop-closure renders (expected renders/loop/<frame>/"
-                         f"{{{','.join(LOOP_STAGES)}}}/*.rgb.png; the run had no loop closure or its mapper does "
-                         f"not write them)")
+                         f"{{{','.join(LOOP_STAGES)}}}/*.rgb.png; the run had no loop closure, its mapper does "
+                         f"not write them, or it took none: eval.loop_figure, off by default in real-time replay)")
     if loop is None:
         ev = evs[-1]
     else:

@@ -80,6 +80,14 @@ def build_mapper(cfg: RunConfig, loop_hook=None, clock=None):
     return MAPPERS.build(cfg.mapper, MapperContext(cfg.device, cfg.seed, memory_cap_bytes(cfg), loop_hook, clock))
 
 
+def takes_loop_snapshots(cfg: RunConfig) -> bool:
+    """Whether the run renders the loop-closure figure's snapshots (``eval.loop_figure``; ``auto``: in
+    lock-step replay only, since in real-time replay they run in the mapping thread on the mapper's time)."""
+    if cfg.eval.loop_figure == "auto":
+        return cfg.replay.mode != "realtime"
+    return cfg.eval.loop_figure == "on"
+
+
 class _ReplayClock:
     """The replay's simulated clock [s] (``Replay.sim``, re-created when the replay starts)."""
 
@@ -330,7 +338,11 @@ def _build_components(cfg: RunConfig, rp: _ReplayPlan, out: Path, st: _RunState,
         from bench.render_eval import LoopSnapshots
 
         clock = _ReplayClock(rp.replay) if cfg.replay.mode == "realtime" else None
-        mapper = build_mapper(cfg, LoopSnapshots(out, seq), clock)
+        hook = LoopSnapshots(out, seq) if takes_loop_snapshots(cfg) else None
+        if hook is None and cfg.mapper.kind != "none":
+            log.info(f"no loop-closure figure snapshots (eval.loop_figure: {cfg.eval.loop_figure}, "
+                     f"{cfg.replay.mode} replay; 'on' takes them in real-time replay too)")
+        mapper = build_mapper(cfg, hook, clock)
         return build_tracker(cfg, seq.intrinsics, out, rp.fps), mapper, 0, 0.0
     import pickle
 

@@ -471,6 +471,10 @@ class EvalConfig:
     seed: int = 0
     mesh_samples: PosInt = 200000
     lpips: bool = True
+    # loop-closure figure input (renders/loop): a few small renders at each loop event, drawn in the mapping
+    # thread before and after sub-map adjustment and after fine-tuning. auto = in lock-step replay only: in
+    # real-time replay they would spend the mapper's time (~1 s a stage on the 2-core CPU) | on | off
+    loop_figure: Literal["auto", "on", "off"] = "auto"
     diagnostics: DiagnosticsConfig = field(default_factory=DiagnosticsConfig)
 
 

@@ -12,7 +12,7 @@ import pytest
 from bench import runfolder
 from bench.cli import main as bench_main
 from bench.errors import BenchError
-from bench.runner import run
+from bench.runner import run, takes_loop_snapshots
 from ngel.config import load_config
 
 REPO = Path(__file__).resolve().parent.parent
@@ -139,6 +139,31 @@ def test_sigkill_then_resume_matches_uninterrupted_run(synth_seq, tmp_path):
         assert b[key] == pytest.approx(a[key], rel=1e-6, abs=1e-9), key
     for name in ("latency.csv", "traj_online.tum"):
         assert len((tmp_path / "k" / name).read_text().splitlines()) == len((tmp_path / "ref" / name).read_text().splitlines())
+
+
+@pytest.mark.parametrize("mode,setting,takes", [("lockstep", "auto", True), ("realtime", "auto", False),
+                                                 ("realtime", "on", True), ("lockstep", "off", False)])
+def test_loop_figure_snapshots_only_where_they_cost_no_mapping_time(synth_seq, mode, setting, takes):
+    cfg = _cfg(synth_seq, **{"replay.mode": mode, "eval.loop_figure": setting})
+    assert takes_loop_snapshots(cfg) is takes
+
+
+@pytest.mark.parametrize("setting", ["auto", "off"])
+def test_a_loop_writes_the_figure_snapshots_unless_they_are_off(synth_seq, tmp_path, setting):
+    over = {"mapper.kind": "ngel", "tracker.kind": "drift", "tracker.drift.trans_per_m": 0.2,
+            "tracker.drift.correct_at": 8, "tracker.keyframe_every": 2, "mapper.train.iters_per_keyframe": 2,
+            "mapper.train.rays_per_iter": 128, "mapper.octree.voxel_size": 0.08, "mapper.train.final_iters": 0,
+            "eval.n_random": 1, "eval.every": 0, "eval.loop_figure": setting, "threads": 1}
+    m = run(_cfg(synth_seq, **over), tmp_path / "r", quiet=True).metrics
+    assert [e["frame"] for e in m["loop_closing"]] == [8]
+    loop_dir = tmp_path / "r" / runfolder.RENDERS / runfolder.LOOP_RENDERS
+    log = (tmp_path / "r" / runfolder.RUN_LOG).read_text()
+    if setting == "auto":  # lock-step: taken
+        assert sorted(p.name for p in (loop_dir / "000008").iterdir()) == ["adjusted", "before", "finetuned", "gt"]
+        assert "no loop-closure figure snapshots" not in log
+    else:
+        assert not loop_dir.exists()
+        assert "no loop-closure figure snapshots (eval.loop_figure: off, lockstep replay" in log
 
 
 def test_realtime_run_with_the_time_budgeted_mapper_records_its_schedule(synth_seq, tmp_path):
