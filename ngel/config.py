@@ -346,7 +346,8 @@ class SubmapConfig:
     ft_threshold_m: NonNegFloat = 0.01
     ft_threshold_deg: NonNegFloat = 0.5
     ft_iters_per_keyframe: NonNegInt = 10  # fine-tuning iterations scheduled per keyframe of a moved sub-map
-    ft_iters_per_step: NonNegInt = 10  # at most this many fine-tuning iterations after each new keyframe
+    ft_iters_per_step: NonNegInt = 10  # fine-tuning iterations after each new keyframe, at least (0: all at the end)
+    ft_within_keyframes: NonNegInt = 10  # a loop's fine-tuning ends within this many keyframes (0: no bound)
 
 
 @dataclass

@@ -70,13 +70,16 @@ def test_schedule_serves_oldest_first_in_chunks_within_budget():
     s = FinetuneSchedule()
     s.request(3, 25)
     s.request(1, 5)
-    s.request(3, 5)  # adds to the existing request, keeps its place
+    s.request(3, 5)  # supersedes the pending request (its remainder is larger), keeps its place
+    assert s.pending == {3: 25, 1: 5} and s.plan(4) == 8 and s.step(2) == 8 and s.step(9) == 9 and s.step(0) == 0
     calls = []
     assert s.run(22, lambda sid, n: calls.append((sid, n))) == 22
-    assert calls == [(3, FT_CHUNK), (3, FT_CHUNK), (3, 2)] and s.n_pending == 13
+    assert calls == [(3, FT_CHUNK), (3, FT_CHUNK), (3, 2)] and s.n_pending == 8
+    s.request(3, 7)  # a new correction: the larger of the remainder (3) and the new request
+    assert s.pending == {3: 7, 1: 5} and s.plan(0) == 0 and s.step(2) == 2
     calls.clear()
-    assert s.run(10**9, lambda sid, n: calls.append((sid, n))) == 13
-    assert calls == [(3, 8), (1, 5)] and not s.pending and s.iters_done == 35
+    assert s.run(10**9, lambda sid, n: calls.append((sid, n))) == 12
+    assert calls == [(3, 7), (1, 5)] and not s.pending and s.iters_done == 34
 
 
 def test_loop_closing_stages_hooks_and_log():

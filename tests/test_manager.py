@@ -83,9 +83,53 @@ def test_loop_stage1_moves_submap_with_anchor_and_schedules_finetune():
     assert stages == [LoopStage.BEFORE, LoopStage.ADJUSTED, LoopStage.FINETUNED]
     (ev,) = st.loop_events  # the loop log gains the stage-2 fields once fine-tuning ran
     assert ev.stage2_done_at_keyframe == 2 and ev.stage2_s >= 0 and ev.stage2_at_end is True  # finish drained it
-    assert list(ev.as_record()) == ["kind", "frame", "stage1_ms", "ft_submaps", "ft_iters_scheduled",
+    assert list(ev.as_record()) == ["kind", "frame", "stage1_ms", "ft_submaps", "ft_iters_scheduled", "ft_step_iters",
                                     "max_rel_change_m", "stage2_s", "stage2_done_at_keyframe", "stage2_at_end"]
     assert ev.as_record()["kind"] == "loop"
+
+
+def test_loop_finetuning_ends_within_the_planned_keyframes():
+    """Fine-tuning after a loop runs a step after each new keyframe sized to end it within
+    ``submaps.ft_within_keyframes`` keyframes (never less than ``ft_iters_per_step``); with no bound
+    it runs ``ft_iters_per_step`` a step and the rest is left to the end-of-run drain."""
+    done = {}
+    for within in (0, 3):
+        cfg = _cfg()
+        cfg.train.iters_per_keyframe = 1
+        cfg.submaps.ft_iters_per_keyframe = 6
+        cfg.submaps.ft_iters_per_step = 2
+        cfg.submaps.ft_within_keyframes = within
+        m = SubmapManager(cfg)
+        poses = [_pose(0.01 * i) for i in range(4)]
+        for i, p in enumerate(poses):
+            m.add_keyframe(Keyframe(i, _frame(i, p), p))
+        bend = se3.make(np.eye(3), np.array([0.0, 0.05, 0.0]))
+        rec = m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, 40, {0: poses[0], 3: bend @ poses[3]}))
+        assert rec.ft_submaps == 1 and rec.ft_iters_scheduled == 24  # 6 per keyframe of the bent sub-map
+        assert rec.ft_step_iters == (2 if within == 0 else 8)  # ceil(24 / 3) keyframes
+        fts = []
+        for i in range(4, 8):
+            p = _pose(0.01 * i)
+            fts.append(m.add_keyframe(Keyframe(i, _frame(i, p), p)).ft_iters)
+        done[within] = fts, m.stats().ft_pending_iters
+        m.finish()
+        (ev,) = m.stats().loop_events
+        assert ev.stage2_at_end is (within == 0)
+    assert done == {0: ([2, 2, 2, 2], 16), 3: ([8, 8, 8, 0], 0)}
+
+
+def test_a_second_correction_supersedes_the_pending_finetuning():
+    """ORB-SLAM3's global BA soon after its loop correction re-requests the same sub-map: it is owed
+    one full schedule on its newest poses, not two."""
+    cfg = _cfg()
+    cfg.submaps.ft_iters_per_keyframe = 5
+    m = SubmapManager(cfg)
+    poses = [_pose(0.01 * i) for i in range(2)]
+    for i, p in enumerate(poses):
+        m.add_keyframe(Keyframe(i, _frame(i, p), p))
+    bend = se3.make(np.eye(3), np.array([0.0, 0.05, 0.0]))
+    assert m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, 20, {0: poses[0], 1: bend @ poses[1]})).ft_iters_scheduled == 10
+    assert m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, 22, {0: poses[0], 1: bend @ bend @ poses[1]})).ft_iters_scheduled == 10
 
 
 def test_no_adjust_keeps_old_poses_and_no_ft_schedules_nothing():

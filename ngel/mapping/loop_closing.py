@@ -5,8 +5,8 @@ camera-to-world pose; since keyframes and parameters are stored relative to the 
 sub-map moves rigidly and instantly (no training).
 Stage 2, fine-tuning: a sub-map whose keyframes moved *relative to its anchor* by more than a
 threshold is re-trained on its keyframes with the corrected poses, scheduled at lower priority than
-new keyframes (:class:`FinetuneSchedule`: at most a budget of iterations after each new keyframe,
-oldest request first).
+new keyframes (:class:`FinetuneSchedule`: a budget of iterations after each new keyframe, oldest request
+first, sized so that a loop's fine-tuning ends within ``submaps.ft_within_keyframes`` keyframes).
 A local-BA pose update only refreshes poses (anchors follow their keyframes; no fine-tuning).
 
 :class:`LoopClosing` runs both stages on the manager's sub-map lists, calls the loop hook at each
@@ -94,14 +94,32 @@ def move_keyframes(submaps: Sequence[_Movable], kf_submap: dict[int, int], poses
 
 
 class FinetuneSchedule:
-    """Stage 2's queue: remaining fine-tuning iterations per sub-map, served oldest request first."""
+    """Stage 2's queue: remaining fine-tuning iterations per sub-map, served oldest request first, and
+    the per-keyframe step that :meth:`plan` sized at the latest loop event."""
 
     def __init__(self) -> None:
         self.pending: dict[int, int] = {}  # sub-map index -> remaining iterations
         self.iters_done = 0
+        self.rate = 0  # iterations per keyframe step that end the pending work within the planned horizon
 
     def request(self, sid: int, iters: int) -> None:
-        self.pending[sid] = self.pending.get(sid, 0) + iters
+        """Sub-map ``sid`` is owed ``iters`` iterations on its current poses. A request for a sub-map
+        still pending supersedes the earlier one (it keeps the larger of its remainder and ``iters``, and
+        its place in the queue): the remaining iterations already train on the newest poses, so a second
+        correction soon after the first (ORB-SLAM3's global BA after its loop correction) does not
+        stack a second full schedule."""
+        self.pending[sid] = max(self.pending.get(sid, 0), iters)
+
+    def plan(self, within: int) -> int:
+        """Size the step so that the pending work ends within ``within`` keyframe steps (0: no bound);
+        returns the step (:meth:`step`)."""
+        self.rate = -(-self.n_pending // within) if within > 0 else 0
+        return self.rate
+
+    def step(self, per_step: int) -> int:
+        """Iterations to run after a new keyframe: at least ``per_step``, at least the planned rate, and
+        none when ``per_step`` is 0 (fine-tuning deferred to the end of the run)."""
+        return 0 if per_step <= 0 else max(per_step, self.rate)
 
     @property
     def n_pending(self) -> int:
@@ -151,7 +169,8 @@ class LoopClosing:
     def loop(self, submaps: Sequence[_Movable], anchors: Sequence[int], kf_submap: dict[int, int],
              update: PoseUpdate) -> PoseUpdateReport:
         """Stage 1 now, stage 2 scheduled (``cfg.ft_iters_per_keyframe`` per keyframe of each sub-map
-        whose keyframes moved past ``cfg.ft_threshold_m`` / ``ft_threshold_deg`` relative to its anchor)."""
+        whose keyframes moved past ``cfg.ft_threshold_m`` / ``ft_threshold_deg`` relative to its anchor;
+        the step after each new keyframe re-planned to end it within ``cfg.ft_within_keyframes`` keyframes)."""
         self._call_hook(LoopStage.BEFORE, update)
         if not self.variant.adjust:
             rec = PoseUpdateReport(update.kind, update.frame_index, stage1_ms=0.0, ft_submaps=0)
@@ -170,8 +189,10 @@ class LoopClosing:
                 if needs_finetune(ch, sc.ft_threshold_m, sc.ft_threshold_deg):
                     self.schedule.request(sid, sc.ft_iters_per_keyframe * len(submaps[sid].keyframes))
                     ft.append(sid)
+        self.schedule.plan(sc.ft_within_keyframes)
         rec = PoseUpdateReport(update.kind, update.frame_index, stage1_ms=stage1_ms, ft_submaps=len(ft),
                                ft_iters_scheduled=self.schedule.n_pending,
+                               ft_step_iters=self.schedule.step(sc.ft_iters_per_step) if ft else None,
                                max_rel_change_m=max((c.trans_m for ch in changed.values() for c in ch), default=0.0))
         self.log.append(rec)
         self._t_stage1_end.append(time.perf_counter())

@@ -6,8 +6,9 @@ keyframe window (:mod:`ngel.mapping.training`). A loop-closure / global-BA pose 
 loop-closing stages (:mod:`ngel.mapping.loop_closing`): (1) every sub-map takes its anchor keyframe's
 corrected camera-to-world pose (instant), (2) sub-maps whose keyframes moved relative to their
 anchor are fine-tuned on all their keyframes with the corrected poses. Fine-tuning has lower
-priority than new keyframes: after a new keyframe's iterations, at most ``submaps.ft_iters_per_step``
-fine-tuning iterations run; the rest waits for later keyframes or ``finish``. Rendering fuses the
+priority than new keyframes: after a new keyframe's iterations, a step of fine-tuning iterations runs
+(``submaps.ft_iters_per_step``, raised at each loop event so that the loop's fine-tuning ends within
+``submaps.ft_within_keyframes`` keyframes); the rest waits for later keyframes or ``finish``. Rendering fuses the
 sub-maps whose occupied region is in the view (:mod:`ngel.mapping.views`); the mesh merges the
 sub-maps' meshes (:func:`ngel.mesh.merge_submap_meshes`).
 
@@ -150,7 +151,7 @@ class SubmapManager:
         st = self.submaps[ins.submap].train(self.cfg.train.iters_per_keyframe
                                             + (self.cfg.train.first_iters if ins.new_submap else 0))
         self.iter_ms += st.iter_ms
-        ft = self._finetune(self.cfg.submaps.ft_iters_per_step)
+        ft = self._finetune(self.loop_closing.schedule.step(self.cfg.submaps.ft_iters_per_step))
         return KeyframeReport(st.losses, st.iter_ms, submap=ins.submap, new_submap=ins.new_submap, ft_iters=ft,
                               insert_ms=insert_ms)
 

@@ -112,7 +112,8 @@ class FrameReport:
 class PoseUpdateReport:
     """``Mapper.update_poses``. Local BA: ``applied`` keyframe poses refreshed. Loop / map merge:
     ``frame`` of the update, stage-1 time [ms], sub-maps scheduled for fine-tuning, fine-tuning
-    iterations then pending in total, the largest anchor-relative keyframe move [m]. In the mapper's
+    iterations then pending in total, the fine-tuning iterations the fixed (lock-step) schedule then runs
+    after each new keyframe (``ft_step_iters``), the largest anchor-relative keyframe move [m]. In the mapper's
     loop log (``MapperStats.loop_events``) ``stage2_s`` [s] and ``stage2_done_at_keyframe`` are set once
     the fine-tuning that was pending after this loop has run, and ``stage2_at_end`` says whether it was
     finished by the end-of-run drain (after the last frame, ``Mapper.finish``) rather than during the sequence."""
@@ -123,6 +124,7 @@ class PoseUpdateReport:
     stage1_ms: float | None = None
     ft_submaps: int | None = None
     ft_iters_scheduled: int | None = None
+    ft_step_iters: int | None = None
     max_rel_change_m: float | None = None
     stage2_s: float | None = None
     stage2_done_at_keyframe: int | None = None
