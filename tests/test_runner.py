@@ -124,8 +124,9 @@ def test_sigkill_then_resume_matches_uninterrupted_run(synth_seq, tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not (tmp_path / "k" / "metrics.json").exists(), "run finished before it could be killed"
-    # the folder is consistent after kill -9: every whole file parses, no temp files
-    assert _no_temp_files(tmp_path / "k")
+    # the folder is consistent after kill -9: every whole file parses; a temp file of an atomic write the kill cut
+    # short may be left (nothing can prevent that), and the resume removes it and says so
+    stray = not _no_temp_files(tmp_path / "k")
     load_config(tmp_path / "k" / "config.yaml")
     res = subprocess.run([sys.executable, "-m", "bench.cli", "run", "--resume", str(tmp_path / "k"), "--quiet"],
                          env=env, capture_output=True, text=True, timeout=600)
@@ -133,7 +134,9 @@ def test_sigkill_then_resume_matches_uninterrupted_run(synth_seq, tmp_path):
     a = json.loads((tmp_path / "ref" / "metrics.json").read_text())
     b = json.loads((tmp_path / "k" / "metrics.json").read_text())
     assert b["resumed_from_frame"] > 0
-    assert "resuming after replayed frame" in (tmp_path / "k" / "run.log").read_text()
+    log = (tmp_path / "k" / "run.log").read_text()
+    assert "resuming after replayed frame" in log
+    assert _no_temp_files(tmp_path / "k") and ("removed stray temp file" in log) is stray
     # lock-step + restored RNG states + the same thread count: identical maps and metrics
     for key in ("ate_rmse_cm", "depth_l1_cm", "psnr", "ssim", "n_keyframes", "map_mb", "n_voxels"):
         assert b[key] == pytest.approx(a[key], rel=1e-6, abs=1e-9), key
