@@ -84,7 +84,9 @@ def test_loop_stage1_moves_submap_with_anchor_and_schedules_finetune():
     (ev,) = st.loop_events  # the loop log gains the stage-2 fields once fine-tuning ran
     assert ev.stage2_done_at_keyframe == 2 and ev.stage2_s >= 0 and ev.stage2_at_end is True  # finish drained it
     assert list(ev.as_record()) == ["kind", "frame", "stage1_ms", "ft_submaps", "ft_iters_scheduled", "ft_step_iters",
-                                    "max_rel_change_m", "stage2_s", "stage2_done_at_keyframe", "stage2_at_end"]
+                                    "max_rel_change_m", "submap_moves_m", "ft_submap_ids", "stage2_s",
+                                    "stage2_done_at_keyframe", "stage2_at_end"]
+    assert ev.ft_submap_ids == (0,) and ev.submap_moves_m == (pytest.approx(0.05, abs=1e-6),)
     assert ev.as_record()["kind"] == "loop"
 
 
@@ -234,13 +236,17 @@ def test_recorded_orbslam3_loop_replayed_through_manager():
     poses_after = dict(zip(ids, after))
     rec = m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, int(ev["frame"]), poses_after))
     assert rec.stage1_ms < 50
-    expect_ft = 0
+    expect_ft, expect_moves = [], []
     for sid, g in enumerate(groups):
         np.testing.assert_allclose(m.submaps[sid].pose, poses_after[g[0]], atol=1e-9)
         A0, A1 = before[ids.index(g[0])], poses_after[g[0]]
         moved = [relative_change(se3.inv(A0) @ before[ids.index(i)], se3.inv(A1) @ poses_after[i]) for i in g]
-        expect_ft += any(c.trans_m > cfg.submaps.ft_threshold_m or c.rot_deg > cfg.submaps.ft_threshold_deg for c in moved)
-    assert rec.ft_submaps == expect_ft > 0  # the recorded loop bends the trajectory inside sub-maps
+        expect_moves.append(max(c.trans_m for c in moved))
+        if any(c.trans_m > cfg.submaps.ft_threshold_m or c.rot_deg > cfg.submaps.ft_threshold_deg for c in moved):
+            expect_ft.append(sid)
+    assert rec.ft_submaps == len(expect_ft) > 0  # the recorded loop bends the trajectory inside sub-maps
+    assert rec.ft_submap_ids == tuple(expect_ft)
+    np.testing.assert_allclose(rec.submap_moves_m, expect_moves, atol=1e-9)
     m.finish()
     assert m.stats().ft_pending_iters == 0 and stages == [LoopStage.BEFORE, LoopStage.ADJUSTED, LoopStage.FINETUNED]
 

@@ -193,7 +193,10 @@ class LoopClosing:
         rec = PoseUpdateReport(update.kind, update.frame_index, stage1_ms=stage1_ms, ft_submaps=len(ft),
                                ft_iters_scheduled=self.schedule.n_pending,
                                ft_step_iters=self.schedule.step(sc.ft_iters_per_step) if ft else None,
-                               max_rel_change_m=max((c.trans_m for ch in changed.values() for c in ch), default=0.0))
+                               max_rel_change_m=max((c.trans_m for ch in changed.values() for c in ch), default=0.0),
+                               submap_moves_m=tuple(max((c.trans_m for c in changed.get(sid, ())), default=0.0)
+                                                    for sid in range(len(submaps))),
+                               ft_submap_ids=tuple(ft))
         self.log.append(rec)
         self._t_stage1_end.append(time.perf_counter())
         self._pending_loop = update if ft else None

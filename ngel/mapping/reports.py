@@ -113,7 +113,9 @@ class PoseUpdateReport:
     """``Mapper.update_poses``. Local BA: ``applied`` keyframe poses refreshed. Loop / map merge:
     ``frame`` of the update, stage-1 time [ms], sub-maps scheduled for fine-tuning, fine-tuning
     iterations then pending in total, the fine-tuning iterations the fixed (lock-step) schedule then runs
-    after each new keyframe (``ft_step_iters``), the largest anchor-relative keyframe move [m]. In the mapper's
+    after each new keyframe (``ft_step_iters``), the largest anchor-relative keyframe move [m], that move per
+    sub-map (``submap_moves_m``, in sub-map index order, 0 where none of its keyframes moved) and the indices of the
+    sub-maps scheduled for fine-tuning (``ft_submap_ids``). In the mapper's
     loop log (``MapperStats.loop_events``) ``stage2_s`` [s] and ``stage2_done_at_keyframe`` are set once
     the fine-tuning that was pending after this loop has run, and ``stage2_at_end`` says whether it was
     finished by the end-of-run drain (after the last frame, ``Mapper.finish``) rather than during the sequence."""
@@ -126,6 +128,8 @@ class PoseUpdateReport:
     ft_iters_scheduled: int | None = None
     ft_step_iters: int | None = None
     max_rel_change_m: float | None = None
+    submap_moves_m: tuple[float, ...] | None = None
+    ft_submap_ids: tuple[int, ...] | None = None
     stage2_s: float | None = None
     stage2_done_at_keyframe: int | None = None
     stage2_at_end: bool | None = None
