@@ -348,7 +348,6 @@ class SubmapConfig:
     ft_iters_per_keyframe: NonNegInt = 10  # fine-tuning iterations scheduled per keyframe of a moved sub-map
     ft_iters_per_step: NonNegInt = 10  # fine-tuning iterations after each new keyframe, at least (0: all at the end)
     ft_within_keyframes: NonNegInt = 10  # a loop's fine-tuning ends within this many keyframes (0: no bound)
-    ft_rays: Literal["all", "window"] = "all"  # fine-tuning rays: every keyframe of the sub-map (the paper's) | the online window (newest + random earlier)
 
 
 @dataclass

@@ -368,29 +368,3 @@ def test_stored_frame_moves_with_its_reference_keyframe():
     np.testing.assert_allclose(world(f1), _pose(0.01), atol=1e-12)  # keyframe 0 did not move
     m.update_poses(PoseUpdate(PoseUpdateKind.LOCAL_BA, 6, {}, removed=(3,)))
     assert sorted(f.index for f in m.frames.frames) == [1, 2]  # its reference keyframe is gone
-
-
-@pytest.mark.parametrize("rays", ["all", "window"])
-def test_finetuning_trains_on_every_keyframe_or_the_online_window(rays, monkeypatch):
-    """``submaps.ft_rays``: all = each fine-tuning piece on every keyframe of the sub-map (the paper's); window =
-    on the online training's window (the newest keyframe + ``train.window - 1`` earlier ones at random)."""
-    cfg = _cfg()
-    cfg.train.window = 3
-    cfg.submaps.ft_iters_per_keyframe = 2
-    cfg.submaps.ft_rays = rays
-    m = SubmapManager(cfg)
-    poses = [_pose(0.01 * i) for i in range(6)]
-    for i, p in enumerate(poses):
-        m.add_keyframe(Keyframe(i, _frame(i, p), p))
-    seen = []
-    train = type(m.submaps[0]).train
-    monkeypatch.setattr(type(m.submaps[0]), "train",
-                        lambda sm, iters, window_ids=None, **kw: seen.append(list(window_ids)) or train(sm, iters, window_ids, **kw))
-    bend = se3.make(np.eye(3), np.array([0.0, 0.05, 0.0]))
-    m.update_poses(PoseUpdate(PoseUpdateKind.LOOP, 60, {0: poses[0], 5: bend @ poses[5]}))
-    m.finish()
-    assert m.stats().ft_iters == 12 and len(seen) == 2  # 2 per keyframe of the bent sub-map, in pieces of 10
-    if rays == "all":
-        assert seen == [[0, 1, 2, 3, 4, 5]] * 2
-    else:
-        assert all(len(w) == 3 and w[-1] == 5 and len(set(w)) == 3 for w in seen)

@@ -28,7 +28,6 @@ import numpy as np
 
 from ngel.config import ConfigError, MapperConfig
 from ngel.mapping.base import MapperContext, MapperInput
-from ngel.mapping.loop_closing import finetune_window
 from ngel.mapping.manager import SubmapManager
 from ngel.mapping.reports import FrameReport, KeyframeReport, MapperStats, PoseUpdateReport, WorkReport
 from ngel.mapping.scheduler import Clock, KeyframeRecord, Scheduler, WorkKind, WorkUnit
@@ -148,11 +147,10 @@ class BudgetedMapper:
         pick = sorted(self._rng.choice(len(others), size=k, replace=False)) if k else []
         return [others[i] for i in pick] + [kf_id]
 
-    def _train_ft(self, sid: int, iters: int) -> None:
-        """Fine-tuning: ``iters`` iterations of sub-map ``sid`` on :func:`finetune_window`'s keyframes."""
+    def _train_all(self, sid: int, iters: int) -> None:
+        """Fine-tuning: ``iters`` iterations of sub-map ``sid`` on all its keyframes."""
         sm = self.manager.submaps[sid]
-        ids = finetune_window(sm, self.cfg.submaps.ft_rays)
-        self.manager.iter_ms += sm.train(iters, window_ids=ids, n_rays=self.rays).iter_ms
+        self.manager.iter_ms += sm.train(iters, window_ids=sm.keyframe_ids, n_rays=self.rays).iter_ms
 
     def work(self, extra: bool = True) -> WorkReport | None:
         """Run the scheduler's next unit (one iteration); None when there is nothing to do.
@@ -166,7 +164,7 @@ class BudgetedMapper:
         t0 = self.clock.now()
         loss = math.nan
         if unit.kind is WorkKind.FINETUNE:
-            n = self.manager.loop_closing.finetune(unit.iters, self._train_ft, self.manager.n_keyframes,
+            n = self.manager.loop_closing.finetune(unit.iters, self._train_all, self.manager.n_keyframes,
                                                    at_end=self._draining)
         else:
             assert unit.submap is not None and unit.kf_id is not None

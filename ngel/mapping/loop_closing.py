@@ -93,12 +93,6 @@ def move_keyframes(submaps: Sequence[_Movable], kf_submap: dict[int, int], poses
     return changed
 
 
-def finetune_window(sm: Any, rays: str) -> list[int]:
-    """Keyframes one fine-tuning piece of sub-map ``sm`` trains on: every keyframe (``rays: all``, the
-    paper's) or the online training's window (``window``: newest + random earlier, ``SubMap.default_window``)."""
-    return sm.keyframe_ids if rays == "all" else sm.default_window()
-
-
 class FinetuneSchedule:
     """Stage 2's queue: remaining fine-tuning iterations per sub-map, served oldest request first, and
     the per-keyframe step that :meth:`plan` sized at the latest loop event."""

@@ -31,7 +31,7 @@ from ngel.mapping import local_map_selection as lms
 from ngel.mapping.base import MapperContext, MapperInput
 from ngel.mapping.frame_store import FrameStore
 from ngel.mapping.keyframes import frame_points
-from ngel.mapping.loop_closing import LoopClosing, finetune_window
+from ngel.mapping.loop_closing import LoopClosing
 from ngel.mapping.reports import FrameReport, KeyframeReport, MapperStats, PoseUpdateReport
 from ngel.mapping.submap import SubMap
 from ngel.mapping.views import BoxCache, render_fused, submap_window
@@ -189,7 +189,7 @@ class SubmapManager:
 
     def _train_all(self, sid: int, iters: int, lr_end: float = 1.0, exposure: str = "train",
                    frames: bool = False) -> None:
-        """``iters`` iterations of sub-map ``sid`` on all its keyframes (the final refinement;
+        """``iters`` iterations of sub-map ``sid`` on all its keyframes (fine-tuning, final iterations;
         learning rates decayed to ``lr_end`` x over them, :func:`ngel.mapping.training.lr_factor`;
         ``exposure``: the exposure table's part, :func:`ngel.mapping.training.train`); with ``frames``
         and a frame store, also on the sub-map's stored frames (:meth:`FrameStore.sample`)."""
@@ -199,15 +199,10 @@ class SubmapManager:
         st = sm.train(iters, window_ids=ids, lr_end=lr_end, rays=rays, exposure=exposure)
         self.iter_ms += st.iter_ms
 
-    def _train_ft(self, sid: int, iters: int) -> None:
-        """One fine-tuning piece: ``iters`` iterations of sub-map ``sid`` on :func:`finetune_window`'s keyframes."""
-        sm = self.submaps[sid]
-        self.iter_ms += sm.train(iters, window_ids=finetune_window(sm, self.cfg.submaps.ft_rays)).iter_ms
-
     def _finetune(self, budget: int, at_end: bool = False) -> int:
         """Up to ``budget`` scheduled fine-tuning iterations (loop-closing stage 2; ``at_end``: the end-of-run
         drain). Returns iterations run."""
-        return self.loop_closing.finetune(budget, self._train_ft, self.n_keyframes, at_end=at_end)
+        return self.loop_closing.finetune(budget, self._train_all, self.n_keyframes, at_end=at_end)
 
     def finish(self, finetune: bool = True) -> None:
         """Pending fine-tuning (unless ``finetune`` is False), then ``train.final_iters`` (the final
