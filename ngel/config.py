@@ -353,8 +353,8 @@ class SubmapConfig:
 @dataclass
 class ScheduleConfig:
     """When training runs (``ngel/mapping/scheduler.py``). ``kind``: fixed (each keyframe trains
-    ``train.iters_per_keyframe`` iterations when it arrives; fine-tuning ``submaps.ft_iters_per_step``
-    after it) | budgeted (time-budgeted: a keyframe is inserted and gets a first block at once, the rest
+    ``train.iters_per_keyframe`` iterations when it arrives; then a step of fine-tuning, at least
+    ``submaps.ft_iters_per_step``, sized to end a loop's within ``submaps.ft_within_keyframes`` keyframes) | budgeted (time-budgeted: a keyframe is inserted and gets a first block at once, the rest
     of its schedule, fine-tuning and backfill run in idle time, newest first, pre-empted by the next
     keyframe; needs the real-time clock) | auto (budgeted in real-time replay, fixed in lock-step).
     ``integrate_iters``: own iterations after which an inserted keyframe counts as integrated; they are
