@@ -7,7 +7,10 @@ reference pose equal its estimate; ``est``: the tracker's final estimate), write
 ``%06d.rgb.png`` (8-bit), ``%06d.depth.png`` (16-bit, metres x ``runfolder.DEPTH_PNG_SCALE``), ``%06d.unc.npy`` (sigma^2),
 ``%06d.submap.png`` (chosen sub-map + 1, 0 = none, when fused) and the reference images once in
 ``renders/gt_frames/`` (``eval.gt_pose: false``: the ``est`` pose only). Also writes the mesh (``mesh.ply``). With a GT tracker the two pose
-sources coincide and the ``est`` folder is not rendered twice (it is written as a copy).
+sources coincide and the ``est`` folder is not rendered twice (it is written as a copy). A drawn frame that cannot be
+read (:class:`~bench.loaders.base.BadFrameError`, a frame the replay skipped too) is left out with a logged warning:
+the draw is not repeated, so the other views are those of a clean copy of the dataset, and ``frames.txt`` lists the
+frames rendered.
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import runfolder as rf
+from bench.loaders.base import BadFrameError
 from ngel.config import RunConfig
 from ngel.geometry import se3
 from ngel.mapping.reports import LoopStage
@@ -61,7 +65,10 @@ def render_and_save(cfg: RunConfig, seq, mapper, out: Path, positions: list[int]
             T_est = est_by_t.get(round(seq.timestamp(p), 6))
             if T_est is None:
                 continue
-            f = seq.load(p)
+            try:
+                f = seq.load(p)
+            except BadFrameError:
+                continue
             if f.gt_pose is not None:
                 gt_to_est = T_est @ se3.inv(f.gt_pose)
                 break
@@ -73,9 +80,15 @@ def render_and_save(cfg: RunConfig, seq, mapper, out: Path, positions: list[int]
     bar = progress.bar(n_total, "render", "view", quiet)
     for proto, frames in sets.items():
         pdir = out / rf.RENDERS / proto
-        rf.write_text(pdir / rf.FRAMES_TXT, "".join(f"{p}\n" for p in frames))
+        kept = []
         for p in frames:
-            f = seq.load(p)
+            try:
+                f = seq.load(p)
+            except BadFrameError as err:
+                log.warning(f"evaluation view {proto} left out: {err}")
+                bar.update(1 if same else 2)
+                continue
+            kept.append(p)
             if p not in done_gt:
                 rf.write_image(gt_dir / rf.render_name(p, ".rgb.png"), f.rgb)
                 rf.write_image(gt_dir / rf.render_name(p, ".depth.png"), rf.depth_png(f.depth))
@@ -104,6 +117,7 @@ def render_and_save(cfg: RunConfig, seq, mapper, out: Path, positions: list[int]
                     rf.write_image(odir / rf.render_name(p, ".submap.png"), (r.submap_index.astype(np.int32) + 1).astype(np.uint16))
                 rendered[key] = odir
                 bar.update(1)
+        rf.write_text(pdir / rf.FRAMES_TXT, "".join(f"{p}\n" for p in kept))
     bar.close()
     mesh = mapper.extract_mesh()
     if mesh is not None and len(mesh.faces):

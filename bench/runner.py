@@ -56,12 +56,6 @@ def _logger(run_dir: Path, quiet: bool) -> logging.Logger:
     return log
 
 
-def resolve_path(p: str) -> Path:
-    """Config paths are relative to the repository root unless absolute."""
-    path = Path(os.path.expanduser(p))
-    return path if path.is_absolute() else (REPO / path)
-
-
 def build_tracker(cfg: RunConfig, intrinsics, run_dir: Path, fps: float = 10.0):
     """The tracker ``cfg.tracker.kind`` names, built through the registry (``ngel.registry``)."""
     from bench.vocab_asset import resolve_vocab

@@ -23,11 +23,13 @@ What the run folder lacks is listed in ``ViewSummary.missing`` (and printed by `
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -88,6 +90,15 @@ class _Run:
         self.dir = run_dir
         self.missing: list[str] = []
 
+    @contextlib.contextmanager
+    def skip_bad(self, name: str, what: str) -> Iterator[None]:
+        """Run the block; a malformed value in ``name`` (a bad number, a missing column) skips the rest of
+        the block and is named in ``missing`` (``what``: what was not logged)."""
+        try:
+            yield
+        except (ValueError, KeyError, TypeError, IndexError, AttributeError) as e:
+            self.missing.append(f"{name} ({what} skipped: {type(e).__name__}: {e})")
+
     def tum(self, name: str) -> np.ndarray | None:
         p = self.dir / name
         if not p.is_file():
@@ -106,8 +117,21 @@ class _Run:
     def config(self) -> dict:
         cfg = rf.read_config(self.dir)
         if cfg is None:
-            self.missing.append(f"{rf.CONFIG} (intrinsics, dataset)")
+            bad = "not a readable YAML mapping: " if (self.dir / rf.CONFIG).is_file() else ""
+            self.missing.append(f"{rf.CONFIG} ({bad}intrinsics, dataset)")
         return cfg or {}
+
+    def metrics(self) -> dict:
+        """The run's metrics (:func:`bench.runfolder.read_metrics`); a record that is present but not a JSON
+        object is named in ``missing``."""
+        for name in (rf.SUMMARY, rf.EVALUATION):
+            p = self.dir / name
+            if p.is_file() and not rf.read_json_dict(p):
+                self.missing.append(f"{name} (not a readable JSON object: its counts and loop events absent)")
+        metrics = rf.read_metrics(self.dir)
+        if not (self.dir / rf.SUMMARY).is_file():
+            self.missing.append(f"{rf.SUMMARY} (run not finished: loop events and counts absent)")
+        return metrics
 
     def frame_of_time(self) -> dict[float, int]:
         """Timestamp -> frame position: ``per_frame.csv`` when present, else the tracked rows of
@@ -339,16 +363,17 @@ def _log_renders(r: Recorder, run: _Run, f2t: dict[int, float]) -> None:
 
 def _log_series(r: Recorder, run: _Run, aligned, t2f: dict[float, int]) -> None:
     rr = r.rr
-    rows = run.csv_rows("per_frame.csv")
+    rows = run.csv_rows(rf.PER_FRAME)
     if rows:
-        for row in rows:
-            ts = float(row["timestamp"]) if row.get("timestamp") else None
-            r.at(int(row["frame"]), ts)
-            for k in PER_FRAME_ERRORS:
-                if row.get(k):
-                    r.log(f"errors/{k}", rr.Scalars(float(row[k])))
-            if row.get("event"):
-                r.log("events/frame", rr.TextLog(f"frame {row['frame']}: {row['event']}", level="INFO"))
+        with run.skip_bad(rf.PER_FRAME, "errors over time from the first bad row on"):
+            for row in rows:
+                ts = float(row["timestamp"]) if row.get("timestamp") else None
+                r.at(int(row["frame"]), ts)
+                for k in PER_FRAME_ERRORS:
+                    if row.get(k):
+                        r.log(f"errors/{k}", rr.Scalars(float(row[k])))
+                if row.get("event"):
+                    r.log("events/frame", rr.TextLog(f"frame {row['frame']}: {row['event']}", level="INFO"))
     elif aligned is not None:  # ATE of each pose of the final estimate after the SE(3) alignment
         run.missing.append("per_frame.csv (error over time computed here: ATE per pose from the trajectories)")
         for t, e in zip(aligned.t, aligned.errors_cm):
@@ -356,58 +381,66 @@ def _log_series(r: Recorder, run: _Run, aligned, t2f: dict[float, int]) -> None:
             if f is not None:
                 r.at(f, float(t))
                 r.log("errors/ate_cm", rr.Scalars(float(e)))
-    for row in run.csv_rows("latency.csv") or []:
-        if row.get("start_s") and row.get("end_s"):
-            r.at(int(row["frame"]))
-            r.log("stats/track_ms", rr.Scalars((float(row["end_s"]) - float(row["start_s"])) * 1000.0))
+    with run.skip_bad(rf.LATENCY, "tracking times from the first bad row on"):
+        for row in run.csv_rows(rf.LATENCY) or []:
+            if row.get("start_s") and row.get("end_s"):
+                r.at(int(row["frame"]))
+                r.log("stats/track_ms", rr.Scalars((float(row["end_s"]) - float(row["start_s"])) * 1000.0))
     kf = run.csv_rows(rf.LATENCY_KF) or []
     mem = run.csv_rows(rf.MEMORY) or []
-    for m in mem:  # memory.csv row n = after the n-th mapped keyframe
-        n = int(float(m["kf_index"]))
-        if 1 <= n <= len(kf):
-            r.at(int(float(kf[n - 1]["kf_id"])))
-            r.log("stats/map_mb", rr.Scalars(float(m["map_bytes"]) / 1e6))
-            if m.get("n_submaps"):
-                r.log("stats/n_submaps", rr.Scalars(float(m["n_submaps"])))
+    with run.skip_bad(f"{rf.MEMORY} / {rf.LATENCY_KF}", "map memory from the first bad row on"):
+        for m in mem:  # memory.csv row n = after the n-th mapped keyframe
+            n = int(float(m["kf_index"]))
+            if 1 <= n <= len(kf):
+                r.at(int(float(kf[n - 1]["kf_id"])))
+                r.log("stats/map_mb", rr.Scalars(float(m["map_bytes"]) / 1e6))
+                if m.get("n_submaps"):
+                    r.log("stats/n_submaps", rr.Scalars(float(m["n_submaps"])))
 
 
 def _log_events(r: Recorder, run: _Run, metrics: dict) -> None:
     rr = r.rr
     events = list(metrics.get("loop_events") or [])
-    for ev in events:
-        f = ev.get("frame")
-        if f is None:
-            continue
-        r.at(int(f))
-        r.log("events/loop", rr.TextLog("pose update at frame {}: {}".format(
-            f, ", ".join(f"{k}={v}" for k, v in ev.items() if k != "frame")), level="WARN"))
-    for ev in metrics.get("loop_closing") or []:
-        f = ev.get("frame", ev.get("frame_index"))
-        if f is not None:
+    with run.skip_bad(rf.SUMMARY, "loop events from the first bad one on"):
+        for ev in events:
+            f = ev.get("frame")
+            if f is None:
+                continue
             r.at(int(f))
-            r.log("events/loop_closing", rr.TextLog(json.dumps(ev, default=str), level="INFO"))
-    for f in run.csv_rows(rf.FAILURES) or []:  # kind,frame,end_frame,value,threshold,detail
-        if f.get("frame"):
-            r.at(int(float(f["frame"])))
-            r.log("events/failure", rr.TextLog(f"{f.get('kind')}: frames {f.get('frame')}-{f.get('end_frame') or f.get('frame')}"
-                                               f" {f.get('detail') or ''}".rstrip(), level="ERROR"))
-    if not events:
+            r.log("events/loop", rr.TextLog("pose update at frame {}: {}".format(
+                f, ", ".join(f"{k}={v}" for k, v in ev.items() if k != "frame")), level="WARN"))
+    with run.skip_bad(rf.SUMMARY, "loop-closing records from the first bad one on"):
+        for ev in metrics.get("loop_closing") or []:
+            f = ev.get("frame", ev.get("frame_index"))
+            if f is not None:
+                r.at(int(f))
+                r.log("events/loop_closing", rr.TextLog(json.dumps(ev, default=str), level="INFO"))
+    with run.skip_bad(rf.FAILURES, "failure events from the first bad row on"):
+        for f in run.csv_rows(rf.FAILURES) or []:  # kind,frame,end_frame,value,threshold,detail
+            if f.get("frame"):
+                r.at(int(float(f["frame"])))
+                r.log("events/failure", rr.TextLog(f"{f.get('kind')}: frames {f.get('frame')}-{f.get('end_frame') or f.get('frame')}"
+                                                   f" {f.get('detail') or ''}".rstrip(), level="ERROR"))
+    if not events and metrics:
         run.missing.append("loop events (none in metrics.json: the run had no loop / pose-graph update)")
 
 
 def write_recording(run_dir: str | Path, out: str | Path | None = None, max_keyframe_images: int = 60) -> ViewSummary:
-    """Write ``out`` (default ``RUN_DIR/view.rrd``) from the finished run folder ``run_dir``."""
+    """Write ``out`` (default ``RUN_DIR/view.rrd``) from the run folder ``run_dir`` (finished, or still
+    running or killed: what it lacks is listed in the summary's ``missing``)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"{run_dir}: no such run folder")
+    if not (run_dir / rf.CONFIG).is_file() and not (run_dir / rf.SUMMARY).is_file():
+        raise FileNotFoundError(f"{run_dir}: not a run folder (no {rf.CONFIG}, no {rf.SUMMARY})")
     run = _Run(run_dir)
-    metrics = rf.read_metrics(run_dir)
-    if not metrics:
-        run.missing.append("metrics.json (run not finished: loop events and counts absent)")
+    metrics = run.metrics()
     cfg = run.config()
     seq = _open_dataset(run, cfg)
     K = _intrinsics(cfg, seq)
-    t2f = run.frame_of_time()
+    t2f: dict[float, int] = {}
+    with run.skip_bad(f"{rf.PER_FRAME} / {rf.LATENCY}", "frame numbers of the timestamps"):
+        t2f = run.frame_of_time()
     f2t = {f: t for t, f in t2f.items()}
     r = Recorder(Path(out) if out else run_dir / rf.VIEW_RRD, app="ngel-slam")
     try:

@@ -30,3 +30,16 @@ def test_collector_thresholds_only_when_run_as_the_program(tmp_path, monkeypatch
     finally:
         gc.set_threshold(*thresholds)
     assert "error" in capsys.readouterr().err
+
+
+def test_run_path_is_relative_to_the_current_folder(tmp_path, monkeypatch):
+    """``bench run --path`` names a folder from where the command runs (as ``bench data --path`` does); a
+    config file's ``dataset.path`` stays relative to the repository root."""
+    from bench.commands.run import config_from_args
+    from bench.loaders.common import REPO_ROOT, resolve_path
+
+    monkeypatch.chdir(tmp_path)
+    args = cli.build_parser().parse_args(["run", "--dataset", "tum", "--path", "seq/fr1", "--tracker", "gt"])
+    assert args.path == str(tmp_path / "seq" / "fr1")
+    assert resolve_path(config_from_args(args).dataset.path) == tmp_path / "seq" / "fr1"
+    assert resolve_path("datasets/data/x") == REPO_ROOT / "datasets" / "data" / "x"

@@ -384,6 +384,23 @@ def test_data_check_json(fixtures, capsys):
     assert out["kind"] == "tum" and out["frames"] == 5 and out["gt_poses"] == 4
     assert out["image_size"] == [640, 480] and out["raw_distortion"][0] == pytest.approx(0.2624)
     assert 0.5 < out["depth_min_m"] < out["depth_max_m"] < 4.0 and 0.9 < out["depth_valid_fraction"] <= 1.0
+    assert out["n_missing_files"] == 0 and out["missing_files"] == []
+
+
+def test_data_check_names_every_missing_file_not_only_sampled_ones(fixtures, tmp_path, capsys):
+    import json
+    import shutil
+
+    from bench.cli import main
+
+    d = tmp_path / fixtures["tum"].path.name
+    shutil.copytree(fixtures["tum"].path, d)
+    depth = sorted((d / "depth").iterdir())
+    depth[1].unlink()
+    assert main(["data", "check", "--path", str(d), "--samples", "1"]) == 0  # frame 1 is not among the sampled
+    out = json.loads(capsys.readouterr().out)
+    assert out["bad_sampled_frames"] == [] and out["n_missing_files"] == 1
+    assert out["missing_files"] == [f"frame 1: depth/{depth[1].name}: missing"]
 
 
 # ----------------------------------------------------------------------------- shared real data

@@ -104,3 +104,33 @@ def test_render_and_save_at_the_estimate_only_without_gt_pose(tmp_path: Path):
         d = out / rf.RENDERS / "every1"
         assert {p.name for p in d.iterdir() if p.is_dir()} == want
         assert len(m.sizes) == 3 * len(want)  # one render per frame and pose source
+
+
+class _BadSeq(_TrackedSeq):
+    def load(self, i):
+        if i == 1:
+            from bench.loaders.base import BadFrameError
+
+            raise BadFrameError(1, "frame 1: rgb/1.png: truncated or unreadable image")
+        return super().load(i)
+
+
+def test_render_and_save_leaves_out_an_unreadable_view_with_a_warning(tmp_path: Path, caplog):
+    """A drawn view whose frame cannot be read (the replay skipped it too) is left out and logged; the
+    other views are rendered and ``frames.txt`` lists only them."""
+    import logging
+
+    from bench.render_eval import render_and_save
+    from ngel.config import RunConfig
+
+    cfg = RunConfig()
+    cfg.tracker.kind, cfg.eval.n_random, cfg.eval.every = "orb", 0, 1
+    m = _MeshlessMapper()
+    with caplog.at_level(logging.WARNING, logger="t"):
+        render_and_save(cfg, _BadSeq(), m, tmp_path, [0, 1, 2], [(i * 0.1, np.eye(4)) for i in range(3)],
+                        logging.getLogger("t"), quiet=True)
+    d = tmp_path / rf.RENDERS / "every1"
+    assert (d / rf.FRAMES_TXT).read_text() == "0\n2\n"
+    assert sorted(p.name for p in (d / "est").glob("*.rgb.png")) == ["000000.rgb.png", "000002.rgb.png"]
+    assert len(m.sizes) == 4  # two views, at the estimate and the reference pose
+    assert any("every1 left out: frame 1: rgb/1.png" in r.getMessage() for r in caplog.records)

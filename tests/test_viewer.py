@@ -37,6 +37,35 @@ def test_per_frame_csv_is_preferred(tmp_path):
 def test_missing_run_folder_is_one_line(tmp_path, capsys):
     assert main(["view", str(tmp_path / "nope")]) == 2
     assert "no such run folder" in capsys.readouterr().err
+    (tmp_path / "other").mkdir()
+    assert main(["view", str(tmp_path / "other")]) == 2  # a folder that is no run folder: nothing written into it
+    err = capsys.readouterr().err
+    assert "not a run folder" in err and len(err.strip().splitlines()) == 1 and not list((tmp_path / "other").iterdir())
+
+
+def test_malformed_files_are_named_and_skipped(tmp_path, capsys):
+    """A bad number in a CSV row or in the loop records skips that series and names the file; an unreadable
+    metrics.json or config.yaml is named as such (not as absent); the recording is still written."""
+    import json
+
+    run = write_run(tmp_path)
+    m = json.loads((run / "metrics.json").read_text())
+    m["loop_events"] = [{"frame": "x"}]
+    (run / "metrics.json").write_text(json.dumps(m))
+    with open(run / "latency.csv") as f:
+        head = f.readline()
+    (run / "latency.csv").write_text(head + ",".join(["x"] * len(head.split(","))) + "\n")
+    assert main(["view", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "metrics.json (loop events from the first bad one on skipped: ValueError" in out
+    assert "latency.csv (tracking times from the first bad row on skipped: ValueError" in out
+    assert (run / "view.rrd").is_file()
+    (run / "metrics.json").write_text("{bad")
+    (run / "config.yaml").write_text(": :")
+    s = viewer.write_recording(run, tmp_path / "v.rrd")
+    assert any(x.startswith("metrics.json (not a readable JSON object") for x in s.missing)
+    assert any(x.startswith("config.yaml (not a readable YAML mapping") for x in s.missing)
+    assert not any(x.startswith("loop events (none") for x in s.missing)  # unknown, not "none"
 
 
 def test_live_viewer_logs_frames(tmp_path):

@@ -41,3 +41,11 @@ def out_path(text: str) -> Path:
     if not text.strip():
         raise argparse.ArgumentTypeError("is empty (an empty path would mean the current folder)")
     return Path(text)
+
+
+def cwd_path(text: str) -> str:
+    """A path given on the command line, made absolute against the current folder (a config file's paths
+    are relative to the repository root instead: :func:`bench.loaders.common.resolve_path`)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("is empty (an empty path would mean the current folder)")
+    return str(Path(text).expanduser().absolute())

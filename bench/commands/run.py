@@ -5,7 +5,7 @@ import argparse
 import json
 from pathlib import Path
 
-from bench.commands._args import nonneg_int, out_path, positive_float, positive_int
+from bench.commands._args import cwd_path, nonneg_int, out_path, positive_float, positive_int
 from bench.io import check_out_path
 from bench.runner import run
 from bench.runspec import CHOICES, CONFIG_OPTIONS, default_out, run_config
@@ -15,7 +15,7 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", help="scene name (configs/<dataset>/<scene>.yaml), e.g. room0, synthetic/default")
     p.add_argument("--config", type=Path, help="explicit YAML config instead of --scene")
     p.add_argument("--dataset", help="dataset kind: replica|scannet|tum|apartment|7scenes|synthetic")
-    p.add_argument("--path", help="dataset folder")
+    p.add_argument("--path", type=cwd_path, help="dataset folder (relative to the current folder)")
     p.add_argument("--tracker", help="registered tracker (gt, drift, orb, o3d, an installed 'ngel.trackers' entry point) "
                                      "or package.module:Class (docs/plugins.md)")
     p.add_argument("--mapper", help="registered mapper (none, octree, ngel, tsdf, an installed 'ngel.mappers' entry "
@@ -55,7 +55,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         out = args.out or default_out(cfg)
         check_out_path(out, folder=True, what="--out")
         if args.if_present and cfg.dataset.kind != "synthetic":
-            from bench.runner import resolve_path
+            from bench.loaders.common import resolve_path
 
             if not resolve_path(cfg.dataset.path).is_dir():
                 from bench.sources import fetch_command

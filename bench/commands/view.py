@@ -1,4 +1,4 @@
-"""``bench view RUN_DIR``: a Rerun recording (.rrd) of a finished run folder."""
+"""``bench view RUN_DIR``: a Rerun recording (.rrd) of a run folder (finished, or still running or killed)."""
 from __future__ import annotations
 
 import argparse

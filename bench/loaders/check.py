@@ -28,6 +28,7 @@ def check(kind: str | None, path: Path, samples: int = 10) -> dict:
         if v.size:
             lo, hi = min(lo, float(v.min())), max(hi, float(v.max()))
     K = seq.intrinsics
+    missing = missing_files(seq)
     warnings = list(getattr(seq, "warnings", []))
     mesh = seq.gt_mesh()
     return {
@@ -46,6 +47,19 @@ def check(kind: str | None, path: Path, samples: int = 10) -> dict:
         "gt_mesh": str(mesh) if mesh else None,
         "time_span_s": round(seq.timestamp(n - 1) - seq.timestamp(0), 4),
         "bad_sampled_frames": bad,
+        "n_missing_files": len(missing),
+        "missing_files": missing[:MAX_WARNINGS],
         "n_warnings": len(warnings),
         "warnings": warnings[:MAX_WARNINGS],
     }
+
+
+def missing_files(seq) -> list[str]:
+    """One line per listed colour or depth file that is absent, over every frame of a file-based sequence
+    (``frame N: depth/NAME: missing``; a ``stat`` each, no image decoded); [] for other sequences."""
+    out = []
+    for i, fs in enumerate(getattr(seq, "frames", None) or []):
+        for p in (getattr(fs, "color", None), getattr(fs, "depth", None)):
+            if isinstance(p, Path) and not p.is_file():
+                out.append(f"frame {i}: {p.relative_to(seq.path) if p.is_relative_to(seq.path) else p}: missing")
+    return out
