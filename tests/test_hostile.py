@@ -519,6 +519,12 @@ def old_run_intact(w: Work) -> None:
     assert (d / "renders" / "random3").is_dir() and (d / "config.yaml").is_file() and not (d / ".replaced").exists()
 
 
+def _no_rerun() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("rerun") is None
+
+
 def _corrupt_metrics(w: Work) -> Path:
     d = _finished(w)
     (d / "metrics.json").write_text('{"status": "finished", "ate_rmse_cm": ')
@@ -591,6 +597,11 @@ RUN_FOLDER_CASES = [
          after=unchanged("out")),
     Case("report-corrupt-metrics", "finished", lambda w: ["report", str(_corrupt_metrics(w))],
          "metrics.json: not valid JSON", after=unchanged("finished")),
+    Case("view-empty-folder", "finished", lambda w: ["view", str((w.tmp / "cfg").mkdir(parents=True) or w.tmp / "cfg")],
+         "not a run folder", after=unchanged("cfg"), marks=(pytest.mark.skipif(_no_rerun(), reason="rerun-sdk absent"),)),
+    Case("view-corrupt-metrics", "finished", lambda w: ["view", str(_corrupt_metrics(w))],
+         "metrics.json (not a readable JSON object", rc=0,
+         marks=(pytest.mark.skipif(_no_rerun(), reason="rerun-sdk absent"),)),
     Case("figure-killed-run", "finished", lambda w: ["figure", "mesh", str(_without_summary(w))],
          "not a finished run", after=no_figure("out")),
     Case("figure-failed-run", "finished", lambda w: ["figure", "uncertainty", str(_failed_summary(w))], "run failed",
@@ -638,7 +649,7 @@ def _check(case: Case, w: Work, capsys) -> None:
     nothing_written(w)
 
 
-@pytest.mark.parametrize("case", CASES, ids=[f"{c.cls}:{c.id}" for c in CASES])
+@pytest.mark.parametrize("case", [pytest.param(c, marks=c.marks, id=f"{c.cls}:{c.id}") for c in CASES])
 def test_hostile(case: Case, work: Work, capsys) -> None:
     _check(case, work, capsys)
 
@@ -659,8 +670,8 @@ class _DryWork(Work):
         pass
 
 
-COMMANDS = ("run", "eval", "report", "figure", "table", "metric", "data", "perf", "synth", "sweep", "regress", "vocab",
-            "calibrate")
+COMMANDS = ("run", "eval", "report", "view", "figure", "table", "metric", "data", "perf", "synth", "sweep", "regress",
+            "vocab", "calibrate")
 
 
 def test_table_covers_every_class_and_command():
