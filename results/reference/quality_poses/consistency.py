@@ -8,12 +8,17 @@ from ngel.config import DatasetConfig
 run = sys.argv[1]
 ds = DatasetConfig(kind="7scenes", path="/work/shared/data/7scenes-redkitchen")
 seq = open_sequence(ds)
-def tum(p): return {round(r[0], 6): se3.tum_to_pose(r[1:]) for r in np.loadtxt(p)}
+
+
+def tum(p):
+    return {round(r[0], 6): se3.tum_to_pose(r[1:]) for r in np.loadtxt(p)}
+
+
 est = tum(run + "/traj_est.tum")
-import csv
-rows = list(csv.DictReader(open(run + "/per_frame.csv"))) if False else None
 pos = list(range(0, 300, 3))  # replayed positions at 10 Hz
 ts = {p: round(seq.timestamp(p) - seq.timestamp(0), 6) for p in pos}
+
+
 def warp_err(fi, fj, Tij):
     """Back-project frame i's depth, move by Tij (i-camera -> j-camera), project into j; colour L1 [0..1] and depth residual [cm]."""
     K = fi.intrinsics
@@ -23,12 +28,17 @@ def warp_err(fi, fj, Tij):
     X = np.stack([(u - K.cx) / K.fx * z, (v - K.cy) / K.fy * z, z, np.ones_like(z)])
     Y = (Tij @ X)[:3]
     ok = Y[2] > 0.1
-    uj = np.round(K.fx * Y[0] / Y[2] + K.cx).astype(int); vj = np.round(K.fy * Y[1] / Y[2] + K.cy).astype(int)
+    uj = np.round(K.fx * Y[0] / Y[2] + K.cx).astype(int)
+    vj = np.round(K.fy * Y[1] / Y[2] + K.cy).astype(int)
     ok &= (uj >= 0) & (uj < W) & (vj >= 0) & (vj < H)
-    zj = np.zeros_like(z); zj[ok] = fj.depth[vj[ok], uj[ok]]
+    zj = np.zeros_like(z)
+    zj[ok] = fj.depth[vj[ok], uj[ok]]
     ok &= (zj > 0) & (np.abs(zj - Y[2]) < 0.05)  # same surface (occlusion test)
-    ci = fi.rgb[v[ok], u[ok]].astype(np.float32) / 255; cj = fj.rgb[vj[ok], uj[ok]].astype(np.float32) / 255
+    ci = fi.rgb[v[ok], u[ok]].astype(np.float32) / 255
+    cj = fj.rgb[vj[ok], uj[ok]].astype(np.float32) / 255
     return float(np.abs(ci - cj).mean()), float(np.abs(zj[ok] - Y[2][ok]).mean() * 100), int(ok.sum())
+
+
 res = {"gt": [], "orb": []}
 for gap in (3, 10):
     for a in range(0, len(pos) - gap, 2):
