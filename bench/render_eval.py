@@ -7,7 +7,9 @@ reference pose equal its estimate; ``est``: the tracker's final estimate), write
 ``%06d.rgb.png`` (8-bit), ``%06d.depth.png`` (16-bit, metres x ``runfolder.DEPTH_PNG_SCALE``), ``%06d.unc.npy`` (sigma^2),
 ``%06d.submap.png`` (chosen sub-map + 1, 0 = none, when fused) and the reference images once in
 ``renders/gt_frames/`` (``eval.gt_pose: false``: the ``est`` pose only). Also writes the mesh (``mesh.ply``). With a GT tracker the two pose
-sources coincide and the ``est`` folder is not rendered twice (it is written as a copy). A drawn frame that cannot be
+sources coincide and the ``est`` folder is not rendered twice (it is written as a copy). ``eval.exposure: keyframes``
+renders each view through the exposure interpolated from the keyframes nearest in time (``exposure_frame``, the
+view's sequence position; :meth:`ngel.mapping.exposure.KeyframeExposure.at_frame`). A drawn frame that cannot be
 read (:class:`~bench.loaders.base.BadFrameError`, a frame the replay skipped too) is left out with a logged warning:
 the draw is not repeated, so the other views are those of a clean copy of the dataset, and ``frames.txt`` lists the
 frames rendered.
@@ -73,6 +75,10 @@ def render_and_save(cfg: RunConfig, seq, mapper, out: Path, positions: list[int]
                 gt_to_est = T_est @ se3.inv(f.gt_pose)
                 break
     same = cfg.tracker.kind == "gt"
+
+    def exposure_at(p: int) -> dict[str, int]:  # eval.exposure keyframes: the view's frame (canonical: nothing)
+        return {"exposure_frame": p} if e.exposure == "keyframes" else {}
+
     gt_dir = out / rf.RENDERS / rf.GT_FRAMES
     done_gt: set[int] = set()
     rendered: dict[tuple[str, int], Path] = {}
@@ -109,7 +115,7 @@ def render_and_save(cfg: RunConfig, seq, mapper, out: Path, positions: list[int]
                             odir.mkdir(parents=True, exist_ok=True)
                             shutil.copyfile(s, odir / s.name)
                     continue
-                r = mapper.render(T, f.intrinsics)
+                r = mapper.render(T, f.intrinsics, **exposure_at(p))
                 rf.write_image(odir / rf.render_name(p, ".rgb.png"), rf.rgb8(r.rgb))
                 rf.write_image(odir / rf.render_name(p, ".depth.png"), rf.depth_png(r.depth))
                 rf.write_npy(odir / rf.render_name(p, ".unc.npy"), r.uncertainty.astype(np.float32))

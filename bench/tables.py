@@ -77,10 +77,12 @@ class RunInfo:
     ablations: tuple[str, ...]
     device: str
     values: dict[str, Any] = field(default_factory=dict)
+    eval_exposure: str = "canonical"  # eval.exposure of the run: colour metrics through the keyframes' exposure when "keyframes"
 
     @property
     def setup(self) -> str:
-        return f"tracker={self.tracker}, mapper={self.mapper}"
+        return f"tracker={self.tracker}, mapper={self.mapper}" + (
+            "; views seen through the keyframes' exposure" if self.eval_exposure == "keyframes" else "")
 
 
 _load_json = rf.read_json_dict
@@ -103,7 +105,8 @@ def load_run(run_dir: Path) -> RunInfo | None:
         abl = [a for a in abl.split(",") if a]
     return RunInfo(path=run_dir, dataset=str(ds.get("kind", "") or ""), scene=str(cfg.get("name") or run_dir.name),
                    tracker=str(tr.get("kind", "?")), mapper=str(mp.get("kind", "?")), ablations=tuple(sorted(abl)),
-                   device=str(values.get("machine") or cfg.get("device") or "cpu"), values=values)
+                   device=str(values.get("machine") or cfg.get("device") or "cpu"), values=values,
+                   eval_exposure=str((cfg.get("eval") or {}).get("exposure") or "canonical"))
 
 
 def discover_runs(root: Path, left_out: list[str] | None = None) -> list[RunInfo]:

@@ -476,6 +476,10 @@ class EvalConfig:
     # thread before and after sub-map adjustment and after fine-tuning. auto = in lock-step replay only: in
     # real-time replay they would spend the mapper's time (~1 s a stage on the 2-core CPU) | on | off
     loop_figure: Literal["auto", "on", "off"] = "auto"
+    # colour of the evaluation views: canonical (the map's own colour, no per-view correction) | keyframes (seen
+    # through the exposure of the sub-map's keyframes nearest in time, interpolated; needs mapper.train.exposure:
+    # affine; ngel/mapping/exposure.py). Nothing of the evaluated view is used either way.
+    exposure: Literal["canonical", "keyframes"] = "canonical"
     diagnostics: DiagnosticsConfig = field(default_factory=DiagnosticsConfig)
 
 
@@ -492,6 +496,13 @@ class RunConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     mapper: MapperConfig = field(default_factory=MapperConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+
+    def __post_init__(self) -> None:
+        if self.eval.exposure == "keyframes" and (self.mapper.train.exposure != "affine"
+                                                  or self.mapper.kind not in ("octree", "ngel")):
+            raise ConfigError("config key 'eval.exposure': keyframes needs the keyframes' exposure model "
+                              f"(mapper.kind octree or ngel with mapper.train.exposure: affine), got mapper.kind: "
+                              f"{self.mapper.kind}, mapper.train.exposure: {self.mapper.train.exposure}")
 
 
 # ----------------------------------------------------------------------------- loading

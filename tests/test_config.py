@@ -57,3 +57,12 @@ def test_every_shipped_config_loads():
         if f.name == "regression.yaml":
             continue
         load_config(f)
+
+
+def test_eval_exposure_keyframes_needs_the_exposure_model():
+    with pytest.raises(ConfigError, match=r"config key 'eval.exposure': keyframes needs the keyframes' exposure model"):
+        load_config(None, {"eval.exposure": "keyframes"})
+    cfg = load_config(None, {"eval.exposure": "keyframes", "mapper.train.exposure": "affine", "mapper.kind": "octree"})
+    assert cfg.eval.exposure == "keyframes" and load_config(None).eval.exposure == "canonical"
+    with pytest.raises(ConfigError, match=r"mapper.kind octree or ngel"):
+        load_config(None, {"eval.exposure": "keyframes", "mapper.train.exposure": "affine", "mapper.kind": "tsdf"})

@@ -185,3 +185,55 @@ def test_final_refinement_exposure_modes(mode):
     with pytest.raises(ValueError):
         sm.train(1, exposure="never")
 
+
+
+@pytest.mark.parametrize("gauge", ["first", "mean"])
+def test_at_frame_interpolates_the_keyframes_corrections_in_time(gauge):
+    """A view between two keyframes gets their log-gains and biases interpolated by frame index; at a
+    keyframe, that keyframe's correction; before the first / after the last, the nearest one's."""
+    ex = KeyframeExposure(gauge=gauge)
+    assert ex.at_frame(5)[0].tolist() == [1.0, 1.0, 1.0] and ex.at_frame(5)[1].tolist() == [0.0, 0.0, 0.0]
+    for k in (10, 20, 40):
+        ex.add(k)
+    with torch.no_grad():
+        ex.weight[:] = torch.tensor([[0.0] * 6, [0.2, 0.1, -0.1, 0.02, 0.0, -0.04], [-0.4, 0.3, 0.1, 0.06, 0.02, 0.0]])
+    for k in (10, 20, 40):
+        g, b = ex.at_frame(k)
+        gk, bk = ex.gain_bias(k)
+        np.testing.assert_allclose(g, gk)
+        np.testing.assert_allclose(b, bk)
+    (g20, b20), (g40, b40) = ex.gain_bias(20), ex.gain_bias(40)
+    g, b = ex.at_frame(25)  # a quarter of the way from 20 to 40
+    np.testing.assert_allclose(np.log(g), 0.75 * np.log(g20) + 0.25 * np.log(g40), atol=1e-12)
+    np.testing.assert_allclose(b, 0.75 * b20 + 0.25 * b40, atol=1e-12)
+    np.testing.assert_allclose(ex.at_frame(0)[0], ex.gain_bias(10)[0])
+    np.testing.assert_allclose(ex.at_frame(99)[1], b40)
+
+
+def test_render_sees_the_map_through_a_frames_exposure_only_when_asked():
+    """``SubmapManager.render(..., exposure_frame=f)`` applies gain x colour + bias of frame f to each
+    sub-map's render (clipped to [0, 1]); without it, or without an exposure model, the canonical colour."""
+    from ngel.config import MapperConfig
+    from ngel.mapping.manager import SubmapManager
+    from ngel.types import Keyframe
+
+    for exposure in ("affine", "none"):
+        cfg = MapperConfig(kind="octree")
+        cfg.train.exposure, cfg.train.iters_per_keyframe, cfg.train.rays_per_iter = exposure, 3, 300
+        m = SubmapManager(cfg)
+        for i in (0, 10):
+            m.add_keyframe(Keyframe(i, plane_frame(i, pose(0.02 * i)), pose(0.02 * i)))
+        sm = m.submaps[0]
+        if sm.exposure is not None:
+            with torch.no_grad():
+                sm.exposure.weight[:] = torch.tensor([[0.0] * 6, [np.log(1.5), 0.0, 0.0, 0.1, 0.0, 0.0]])
+        K = plane_frame(0, pose(0.0)).intrinsics
+        base = m.render(pose(0.1), K)
+        seen = m.render(pose(0.1), K, exposure_frame=10)
+        if exposure == "none":
+            np.testing.assert_array_equal(seen.rgb, base.rgb)
+            continue
+        g, b = sm.exposure.at_frame(10)
+        np.testing.assert_allclose(seen.rgb, np.clip(base.rgb * g + b, 0, 1), atol=1e-6)
+        assert not np.allclose(seen.rgb, base.rgb)
+        np.testing.assert_array_equal(seen.depth, base.depth)

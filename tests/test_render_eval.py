@@ -134,3 +134,29 @@ def test_render_and_save_leaves_out_an_unreadable_view_with_a_warning(tmp_path: 
     assert sorted(p.name for p in (d / "est").glob("*.rgb.png")) == ["000000.rgb.png", "000002.rgb.png"]
     assert len(m.sizes) == 4  # two views, at the estimate and the reference pose
     assert any("every1 left out: frame 1: rgb/1.png" in r.getMessage() for r in caplog.records)
+
+
+class _ExposureMapper(_MeshlessMapper):
+    def __init__(self):
+        super().__init__()
+        self.frames = []
+
+    def render(self, c2w, Ki, exposure_frame=None):
+        self.frames.append(exposure_frame)
+        return super().render(c2w, Ki)
+
+
+def test_render_and_save_passes_the_view_frame_only_with_eval_exposure_keyframes(tmp_path: Path):
+    import logging
+
+    from bench.render_eval import render_and_save
+    from ngel.config import RunConfig
+
+    for mode, want in (("canonical", [None] * 3), ("keyframes", [0, 1, 2])):
+        cfg = RunConfig()
+        cfg.tracker.kind, cfg.eval.n_random, cfg.eval.every, cfg.eval.gt_pose = "orb", 0, 1, False
+        cfg.mapper.train.exposure, cfg.eval.exposure = "affine", mode
+        m = _ExposureMapper()
+        render_and_save(cfg, _TrackedSeq(), m, tmp_path / mode, [0, 1, 2], [(i * 0.1, np.eye(4)) for i in range(3)],
+                        logging.getLogger("t"), quiet=True)
+        assert m.frames == want

@@ -250,3 +250,14 @@ def test_bad_input_compare_table_without_runs(tmp_path, capsys):
         assert cli_main(["table", "compare", "--runs", str(p), "--out", str(tmp_path / "t")]) == 2
         err = capsys.readouterr().err.strip()
         assert str(p) in err and "\n" not in err
+
+
+def test_rows_say_when_views_were_seen_through_the_keyframes_exposure(tmp_path):
+    runs = tmp_path / "runs"
+    a, b = make_run(runs, "synthetic_a"), make_run(runs, "synthetic_b")
+    cfg = yaml.safe_load((b / "config.yaml").read_text())
+    cfg["eval"]["exposure"] = "keyframes"
+    (b / "config.yaml").write_text(yaml.safe_dump(cfg))
+    ra, rb = tables.load_run(a), tables.load_run(b)
+    assert ra is not None and rb is not None
+    assert "exposure" not in ra.setup and rb.setup.endswith("views seen through the keyframes' exposure")

@@ -198,8 +198,8 @@ class BudgetedMapper:
             self._pinned.discard(me)
 
     # ------------------------------------------------------------------ queries (the manager's)
-    def render(self, c2w: np.ndarray, K: Intrinsics) -> RenderOutput:
-        return self.manager.render(c2w, K)
+    def render(self, c2w: np.ndarray, K: Intrinsics, exposure_frame: int | None = None) -> RenderOutput:
+        return self.manager.render(c2w, K, exposure_frame)
 
     def extract_mesh(self) -> Mesh | None:
         return self.manager.extract_mesh()

@@ -25,10 +25,12 @@ colour has:
   invisible. A new keyframe's raw row starts at the current raw mean, i.e. at a zero correction,
   so adding it changes no other keyframe's correction; a removed keyframe leaves the mean.
 
-Evaluation renders the map's canonical colour, i.e. **no per-view correction** (an evaluation
-view is not a keyframe, so it has no learned correction, and the evaluation protocol is not
-changed); the gain of the correction shows in the training loss and in how close the canonical
-colour is to each view.
+Evaluation renders the map's canonical colour by default, i.e. **no per-view correction** (an evaluation
+view is not a keyframe, so it has no learned correction); the gain of the correction shows in the
+training loss and in how close the canonical colour is to each view. ``EvalConfig.exposure: keyframes``
+renders each view through :meth:`KeyframeExposure.at_frame` instead: the correction of the sub-map's
+keyframes nearest in time, interpolated to the view's frame (auto-exposure changes smoothly over a few
+frames). It uses nothing of the view itself.
 """
 from __future__ import annotations
 
@@ -107,6 +109,18 @@ class KeyframeExposure(nn.Module):
     def gain_bias(self, kf_id: int) -> tuple[np.ndarray, np.ndarray]:
         """(gain (3,), bias (3,)) of one keyframe: its recorded colour = gain * canonical + bias."""
         p = self._table()[self.rows[kf_id]].detach().cpu().numpy().astype(np.float64)
+        return np.exp(p[:3]), p[3:]
+
+    def at_frame(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """(gain (3,), bias (3,)) for a view at replay frame index ``frame``: the gauge's log-gains and
+        biases of the sub-map's keyframes (ids are replay frame indices) interpolated linearly between the
+        keyframes before and after ``frame``, the nearest keyframe's outside their span; identity when the
+        sub-map has no keyframe. At a keyframe it is that keyframe's correction (:meth:`gain_bias`)."""
+        if not self.rows:
+            return np.ones(3), np.zeros(3)
+        ids = sorted(self.rows)
+        tab = self._table().detach().cpu().numpy().astype(np.float64)[[self.rows[i] for i in ids]]
+        p = np.array([np.interp(float(frame), ids, tab[:, c]) for c in range(6)])
         return np.exp(p[:3]), p[3:]
 
     def memory_bytes(self) -> int:

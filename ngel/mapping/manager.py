@@ -222,9 +222,10 @@ class SubmapManager:
         """Pixel window (u0, u1, v0, v1) of sub-map ``sid`` in the view (:func:`ngel.mapping.views.submap_window`)."""
         return submap_window(self.boxes, sid, self.submaps[sid], c2w, K)
 
-    def render(self, c2w: np.ndarray, K: Intrinsics) -> RenderOutput:
-        """Fused view of the sub-maps (:func:`ngel.mapping.views.render_fused`)."""
-        return render_fused(self.submaps, self.boxes, c2w, K, self.variant.fusion)
+    def render(self, c2w: np.ndarray, K: Intrinsics, exposure_frame: int | None = None) -> RenderOutput:
+        """Fused view of the sub-maps (:func:`ngel.mapping.views.render_fused`); ``exposure_frame``: the
+        replay frame whose exposure the colour is seen through (``eval.exposure: keyframes``; None: canonical)."""
+        return render_fused(self.submaps, self.boxes, c2w, K, self.variant.fusion, exposure_frame)
 
     def extract_mesh(self) -> Mesh | None:
         """The sub-maps' meshes placed by their poses and merged (:func:`ngel.mesh.merge_submap_meshes`)."""

@@ -6,6 +6,7 @@ the other's keyframes never saw, the other's render counts as unobserved: :func:
 wins: :func:`observation_weight`). Camera poses are camera-to-world (metres, OpenCV axes)."""
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable, Iterator, Sequence
 
 import numpy as np
@@ -60,10 +61,22 @@ def submap_window(boxes: BoxCache, sid: int, sm: SubMapState, c2w: np.ndarray,
     return view_window(boxes.corners_world(sid, sm), c2w, K)
 
 
+def with_exposure(r: RenderOutput, sm: SubMapState, frame: int) -> RenderOutput:
+    """``r`` (a render of ``sm``) seen through the exposure of replay frame ``frame``
+    (:meth:`ngel.mapping.exposure.KeyframeExposure.at_frame`: gain x colour + bias, as in training,
+    clipped to [0, 1]); ``r`` itself when ``sm`` has no exposure model."""
+    if sm.exposure is None:
+        return r
+    gain, bias = sm.exposure.at_frame(frame)
+    rgb = np.clip(r.rgb * gain.astype(np.float32) + bias.astype(np.float32), 0.0, 1.0).astype(np.float32)
+    return dataclasses.replace(r, rgb=rgb)
+
+
 def render_fused(submaps: Sequence[SubMapState], boxes: BoxCache, c2w: np.ndarray, K: Intrinsics,
-                 fusion: str = "uncertainty") -> RenderOutput:
+                 fusion: str = "uncertainty", exposure_frame: int | None = None) -> RenderOutput:
     """Fused view: each sub-map whose occupied box projects into the image renders the pixels
-    of that projection's bounding window, fused by :func:`fuse_renders`."""
+    of that projection's bounding window, fused by :func:`fuse_renders`; with ``exposure_frame``, each
+    sub-map's render is first seen through that frame's exposure (:func:`with_exposure`)."""
     wins = {i: submap_window(boxes, i, sm, c2w, K) for i, sm in enumerate(submaps)}
     ids = [i for i, wdw in wins.items() if wdw is not None]
     if not ids:
@@ -72,6 +85,8 @@ def render_fused(submaps: Sequence[SubMapState], boxes: BoxCache, c2w: np.ndarra
         return RenderOutput(z, np.zeros((h, w, 3), np.float32), z, np.full((h, w), UNOBSERVED, np.float32),
                             np.full((h, w), -1, np.int16))
     renders = [render_image(submaps[i], c2w, K, window=wins[i]) for i in ids]
+    if exposure_frame is not None:
+        renders = [with_exposure(r, submaps[i], exposure_frame) for i, r in zip(ids, renders)]
     return fuse_renders(submaps, ids, renders, c2w, K, fusion)
 
 
