@@ -162,6 +162,8 @@ def _method(cfg: dict, vals: dict) -> str:
              f"replay {html.escape(str(_cfg_get(cfg, 'replay.mode')))}",
              f"{_fmt(_cfg_get(cfg, 'mapper.train.iters_per_keyframe'), '{}')} iters/KF, "
              f"M = {_fmt(_cfg_get(cfg, 'mapper.train.rays_per_iter'), '{}')} rays"]
+    if _cfg_get(cfg, "eval.exposure") == "keyframes":
+        parts.append("evaluation views seen through the <b>keyframes' exposure</b> (eval.exposure: keyframes)")
     return "<br>".join(parts)
 
 

@@ -102,3 +102,9 @@ def test_per_frame_and_failures_drawn(tmp_path):
     card = page[page.index("id=headline"):page.index("</table>")]
     assert "lost at frames 3-3: tracking lost" in card
     assert "from per_frame.csv" in page
+
+
+def test_headline_says_when_views_were_seen_through_the_keyframes_exposure(runs, page_a):
+    assert "keyframes' exposure" not in page_a
+    assert "keyframes' exposure" in report._method({"eval": {"exposure": "keyframes"}}, {})
+    assert "keyframes' exposure" not in report._method({"eval": {"exposure": "canonical"}}, {})
