@@ -124,14 +124,15 @@ class _Run:
     def metrics(self) -> dict:
         """The run's metrics (:func:`bench.runfolder.read_metrics`); a record that is present but not a JSON
         object is named in ``missing``."""
+        records = []
         for name in (rf.SUMMARY, rf.EVALUATION):
             p = self.dir / name
-            if p.is_file() and not rf.read_json_dict(p):
+            records.append(rf.read_json_dict(p))
+            if p.is_file() and not records[-1]:
                 self.missing.append(f"{name} (not a readable JSON object: its counts and loop events absent)")
-        metrics = rf.read_metrics(self.dir)
         if not (self.dir / rf.SUMMARY).is_file():
             self.missing.append(f"{rf.SUMMARY} (run not finished: loop events and counts absent)")
-        return metrics
+        return rf.merge_records(*records)
 
     def frame_of_time(self) -> dict[float, int]:
         """Timestamp -> frame position: ``per_frame.csv`` when present, else the tracked rows of
