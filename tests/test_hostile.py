@@ -12,12 +12,15 @@ nothing written outside it). Classes (the ``cls`` column):
 - finished: evaluators / reports / tables / metric refusing what is not a finished run (class 5)
 - nothing: runs that measured nothing fail (class 6)
 - flags:   command-line values outside their domain
+- data:    dataset metadata that reads as text but holds values outside their domain (NaN intrinsics,
+           NaN timestamps)
 Signals (class 7), GT warnings in the run log (class 8) and the worker round trip (class 9) have
 their own tests below and in tests/test_worker.py.
 """
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -616,7 +619,76 @@ RUN_FOLDER_CASES = [
          after=status_failed),
 ]
 
-CASES: list[Case] = CONFIG_CASES + _text_cases() + METRIC_CASES + FLAG_CASES + OUT_CASES + RUN_FOLDER_CASES
+def _edit(layout: str, rel: str, edit: Callable[[str], str]) -> Callable[[Work], None]:
+    """Setup: rewrite the text of ``rel`` in the private copy of fixture ``layout``."""
+    def setup(w: Work) -> None:
+        p = w.copy(layout) / rel
+        p.write_text(edit(p.read_text()))
+    return setup
+
+
+def _nth_row(n: int, edit: Callable[[list[str]], list[str]]) -> Callable[[str], str]:
+    """Edit the whitespace-separated fields of the ``n``-th non-comment line."""
+    def f(text: str) -> str:
+        lines = text.splitlines()
+        i = [k for k, ln in enumerate(lines) if ln.strip() and not ln.startswith("#")][n]
+        lines[i] = " ".join(edit(lines[i].split()))
+        return "\n".join(lines) + "\n"
+    return f
+
+
+def _data(id_: str, layout: str, kind: str, rel: str, edit: Callable[[str], str], needle: str) -> Case:
+    """``bench data check`` of fixture ``layout`` with ``rel`` edited: refused with ``needle``."""
+    return Case(id_, "data", lambda w: ["data", "check", "--dataset", kind, "--path", str(w.copy(layout))], needle,
+                setup=_edit(layout, rel, edit))
+
+
+DATA_CASES = [
+    _data("synthetic-fx-nan", "seq", "synthetic", "scene.yaml", lambda t: re.sub(r"fx: [0-9.e+-]+", "fx: .nan", t),
+          "invalid intrinsics fx=nan"),
+    _data("synthetic-fx-inf", "seq", "synthetic", "scene.yaml", lambda t: re.sub(r"fx: [0-9.e+-]+", "fx: .inf", t),
+          "invalid intrinsics fx=inf fy="),
+    _data("7scenes-cx-nan", "7scenes", "7scenes", "camera-intrinsics.txt", _nth_row(0, lambda f: f[:2] + ["nan"]),
+          "cx=nan cy=240.0 distortion=[] (not finite)"),
+    _data("tum-rgb-timestamp-nan", "tum", "tum", "rgb.txt", _nth_row(1, lambda f: ["nan"] + f[1:]),
+          "rgb.txt line 5: bad timestamp 'nan' (not a finite number)"),
+    _data("tum-depth-timestamp-inf", "tum", "tum", "depth.txt", _nth_row(0, lambda f: ["inf"] + f[1:]),
+          "depth.txt line 4: bad timestamp 'inf' (not a finite number)"),
+]
+
+
+def _finished_with(rel: str, data: bytes | str) -> Callable[[Work], Path]:
+    """A copy of the finished run with the file ``rel`` replaced by ``data``."""
+    def make(w: Work) -> Path:
+        d = _finished(w)
+        (d / rel).write_bytes(data.encode() if isinstance(data, str) else data)
+        return d
+    return make
+
+
+def _report_says(text: str) -> Callable[[Work], None]:
+    """The report was written and names the unreadable part (instead of a traceback)."""
+    def check(w: Work) -> None:
+        assert text in (w.tmp / "finished" / "report.html").read_text()
+    return check
+
+
+def _wrong_types(w: Work) -> Path:
+    """A finished run whose summary record has list/dict-valued fields of the wrong type."""
+    import json
+
+    d = _finished(w)
+    m = json.loads((d / "metrics.json").read_text())
+    m.update(loop_events=5, notes=5, n_lost={"a": 1})
+    (d / "metrics.json").write_text(json.dumps(m))
+    return d
+
+
+RECORD_CASES: list[Case] = [
+]
+
+CASES: list[Case] = (CONFIG_CASES + _text_cases() + METRIC_CASES + FLAG_CASES + OUT_CASES + RUN_FOLDER_CASES
+                     + DATA_CASES + RECORD_CASES)
 
 
 def _call(argv: list[str]) -> int:

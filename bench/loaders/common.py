@@ -227,8 +227,11 @@ class ImageSequence:
         if not self.frames:
             raise DataError(f"{self.path}: empty sequence (no frames found)")
         K = self.raw_intrinsics
-        if K.fx <= 0 or K.fy <= 0 or K.width <= 0 or K.height <= 0:
+        if not (K.fx > 0 and K.fy > 0 and K.width > 0 and K.height > 0):  # NaN compares false
             raise DataError(f"{self.path}: invalid intrinsics fx={K.fx} fy={K.fy} size {K.width}x{K.height}")
+        if not np.isfinite([K.fx, K.fy, K.cx, K.cy, *K.distortion]).all():
+            raise DataError(f"{self.path}: invalid intrinsics fx={K.fx} fy={K.fy} cx={K.cx} cy={K.cy} "
+                            f"distortion={list(K.distortion)} (not finite)")
         self._check_intrinsics_vs_images()
         self._maps = None
         if K.distortion and any(abs(x) > 0 for x in K.distortion):

@@ -66,6 +66,8 @@ def read_list(path: Path, monotonic: bool = True) -> list[tuple[float, str, int]
             t = float(parts[0])
         except ValueError:
             raise DataError(f"{path} line {n}: bad timestamp '{parts[0]}'") from None
+        if not np.isfinite(t):  # NaN passes every ordering test below
+            raise DataError(f"{path} line {n}: bad timestamp '{parts[0]}' (not a finite number)")
         if len(parts) < 2:
             raise DataError(f"{path} line {n}: expected 'timestamp value', got '{s}'")
         if monotonic and rows:
