@@ -24,6 +24,7 @@ import numpy as np
 from bench import io
 from bench import runfolder as rf
 from bench.errors import BenchError
+from ngel.textfile import TextFileError, read_text
 
 
 def _png_b64(fig) -> str:
@@ -171,7 +172,11 @@ def _config_text(run_dir: Path) -> str:
     p = run_dir / rf.CONFIG
     if not p.is_file():
         return "<br><span class=fail>no config.yaml</span>"
-    return f"<details><summary>config.yaml</summary><pre class=cfg>{html.escape(p.read_text())}</pre></details>"
+    try:
+        text = read_text(p, "config file")
+    except TextFileError as e:
+        return f"<br><span class=fail>{html.escape(str(e))}</span>"
+    return f"<details><summary>config.yaml</summary><pre class=cfg>{html.escape(text)}</pre></details>"
 
 
 def _failures(run_dir: Path, vals: dict) -> list[str]:
@@ -183,8 +188,11 @@ def _failures(run_dir: Path, vals: dict) -> list[str]:
     if p.is_file():
         import csv
 
-        with open(p, newline="") as f:
-            rows = list(csv.DictReader(f))
+        try:
+            rows = list(csv.DictReader(_io.StringIO(read_text(p, "CSV file"), newline="")))
+        except (TextFileError, csv.Error) as e:
+            out.append(f"{rf.FAILURES} unreadable: {e}")
+            rows = []
         for r in rows[:20]:
             span = f"frames {r.get('frame')}-{r.get('end_frame')}" if r.get("end_frame") else f"frame {r.get('frame')}"
             out.append(f"{r.get('kind')} at {span}" + (f": {r['detail']}" if r.get("detail") else ""))
@@ -459,8 +467,8 @@ def build_report(run_dirs: str | Path | list[str | Path]) -> str:
         for d, _, v in runs:
             try:
                 sec = fn(d, v)
-            except (BenchError, OSError, ValueError, KeyError) as e:
-                sec = f"<p>{html.escape(title_)} unavailable: {html.escape(str(e))}</p>"
+            except (BenchError, OSError, ValueError, KeyError, TypeError, AttributeError) as e:  # TypeError: a
+                sec = f"<p>{html.escape(title_)} unavailable: {html.escape(str(e))}</p>"  # record field of the wrong type
             cells.append(sec)
         if not any(cells):
             continue

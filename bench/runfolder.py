@@ -270,19 +270,41 @@ def require_finished(run_dir: str | Path) -> Path:
 
 def read_config(run_dir: str | Path) -> dict[str, Any] | None:
     """The resolved ``config.yaml`` as a plain dict (safe YAML; {} for an empty file), None when absent,
-    unreadable or not a mapping."""
+    unreadable or not a mapping (:func:`config_problem` says which)."""
+    try:
+        return _read_config(run_dir)
+    except BenchError:
+        return None
+
+
+def config_problem(run_dir: str | Path) -> str | None:
+    """None when ``config.yaml`` reads as a mapping, else one line naming the file and what is wrong."""
+    try:
+        _read_config(run_dir)
+    except BenchError as e:
+        return str(e)
+    return None
+
+
+def _read_config(run_dir: str | Path) -> dict[str, Any]:
     import yaml
+
+    from ngel.textfile import TextFileError
 
     p = Path(run_dir) / CONFIG
     if not p.is_file():
-        return None
+        raise BenchError(f"{p}: missing")
     try:
-        data = yaml.safe_load(p.read_text())
-    except (yaml.YAMLError, OSError, UnicodeDecodeError):
-        return None
+        data = yaml.safe_load(read_text(p, "config file"))
+    except TextFileError as e:
+        raise BenchError(str(e)) from None
+    except yaml.YAMLError as e:
+        raise BenchError(f"{p}: invalid YAML ({str(e).splitlines()[0]})") from None
     if data is None:
         return {}
-    return data if isinstance(data, dict) else None
+    if not isinstance(data, dict):
+        raise BenchError(f"{p}: not a YAML mapping")
+    return data
 
 
 def read_gt_to_est(run_dir: str | Path) -> np.ndarray | None:

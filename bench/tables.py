@@ -126,7 +126,7 @@ def discover_runs(root: Path, left_out: list[str] | None = None) -> list[RunInfo
         if r is not None:
             runs.append(r)
         elif left_out is not None:
-            left_out.append(why or f"{cfg.parent}: no metrics")
+            left_out.append(why or rf.config_problem(cfg.parent) or f"{cfg.parent}: no metrics")
     return runs
 
 

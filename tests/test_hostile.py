@@ -684,7 +684,17 @@ def _wrong_types(w: Work) -> Path:
     return d
 
 
-RECORD_CASES: list[Case] = [
+RECORD_CASES = [
+    Case("report-config-not-text", "text", lambda w: ["report", str(_finished_with("config.yaml", RANDOM)(w))],
+         "report.html", rc=0, after=_report_says("config.yaml: config file is not UTF-8 text")),
+    Case("report-failures-csv-not-text", "text", lambda w: ["report", str(_finished_with("failures.csv", LATIN1)(w))],
+         "report.html", rc=0, after=_report_says("failures.csv unreadable: ")),
+    Case("report-record-field-wrong-type", "finished", lambda w: ["report", str(_wrong_types(w))], "report.html", rc=0,
+         after=_report_says("unavailable: ")),
+    Case("table-names-config-not-text", "text", lambda w: _runs_root(w, _finished_with("config.yaml", RANDOM)),
+         "config.yaml: config file is not UTF-8 text", rc=0),
+    Case("table-names-config-not-mapping", "finished", lambda w: _runs_root(w, _finished_with("config.yaml", "- 1\n")),
+         "config.yaml: not a YAML mapping", rc=0),
 ]
 
 CASES: list[Case] = (CONFIG_CASES + _text_cases() + METRIC_CASES + FLAG_CASES + OUT_CASES + RUN_FOLDER_CASES
