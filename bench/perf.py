@@ -229,6 +229,32 @@ def _stat(st, name: str, default=None):
     return getattr(st, name, default)
 
 
+def check_settings(settings: dict, quality: bool = False) -> None:
+    """ConfigError naming the key for a ``--set`` setting this checkout's sub-map configs lack or whose
+    value is outside its field's domain (:func:`_apply_settings` skips unknown keys silently, for the
+    other revision of ``--against``). ``quality``: ``keyframes.*`` is a setting too."""
+    from ngel.config import ConfigError, KeyframePolicyConfig, MapperConfig, build_section
+
+    sections = {"octree": OctreeConfig, "decoder": DecoderConfig, "train": TrainConfig}
+    if quality:
+        sections["keyframes"] = KeyframePolicyConfig
+    for key, v in settings.items():
+        if key == "mapper.precision":
+            build_section(MapperConfig, {"precision": v}, "mapper")
+            continue
+        sect, _, name = key.partition(".")
+        if sect not in sections or not name:
+            valid = ", ".join([f"{k}.*" for k in sections] + ["mapper.precision", "dataset.*"])
+            raise ConfigError(f"unknown bench perf setting '{key}' (valid: {valid})")
+        tree: dict = {}
+        node = tree
+        *parents, leaf = name.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = v
+        build_section(sections[sect], tree, sect)
+
+
 def _apply_settings(cfgs: dict, settings: dict) -> dict:
     """``{"train.skip_weight": 0.0, ...}`` onto the config dataclasses; keys a checkout's configs
     lack are skipped (another revision may predate them). Returns the settings applied."""

@@ -695,6 +695,16 @@ RECORD_CASES = [
          "config.yaml: config file is not UTF-8 text", rc=0),
     Case("table-names-config-not-mapping", "finished", lambda w: _runs_root(w, _finished_with("config.yaml", "- 1\n")),
          "config.yaml: not a YAML mapping", rc=0),
+    _flag("perf-set-unknown-key", ["perf", "mapping", "--set", "mapper.train.rays_per_iter=10"],
+          "unknown bench perf setting 'mapper.train.rays_per_iter' (valid: octree.*"),
+    _flag("perf-set-unknown-field", ["perf", "mapping", "--set", "train.rays_per_itr=10"],
+          "unknown config key 'train.rays_per_itr'; did you mean 'train.rays_per_iter'"),
+    _flag("perf-set-not-a-number", ["perf", "mapping", "--set", "train.rays_per_iter=abc"],
+          "config key 'train.rays_per_iter' must be int, got 'abc'"),
+    _flag("perf-set-out-of-domain", ["perf", "quality", "--set", "octree.voxel_size=-1"],
+          "config key 'octree.voxel_size' must be > 0"),
+    _flag("perf-set-keyframes-not-mapping", ["perf", "mapping", "--set", "keyframes.policy=motion"],
+          "unknown bench perf setting 'keyframes.policy'"),
 ]
 
 CASES: list[Case] = (CONFIG_CASES + _text_cases() + METRIC_CASES + FLAG_CASES + OUT_CASES + RUN_FOLDER_CASES

@@ -52,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
 
             k, v = parse_override(s)
             settings[k] = v
+    perf.check_settings(settings, quality=args.what == "quality")
     if args.what == "quality":
         res = perf.quality(scene=args.scene, frames=args.frames, kf_every=args.kf_every, iters_per_kf=args.iters_per_kf, rays=args.rays,
                            final_iters=args.final_iters, stride=args.stride, threads=args.threads, truncation=args.truncation,
