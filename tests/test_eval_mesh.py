@@ -60,3 +60,17 @@ def test_reference_frame_transform_is_applied(tmp_path):
     A[2, 3] = 0.03
     r = me.evaluate_mesh(rec, gt, n_samples=20000, gt_to_rec=A)
     assert r.acc_cm < 0.5 and r.comp_cm < 0.5
+
+
+def test_truncated_ply_is_refused_not_read_as_zero_points(tmp_path):
+    """Before: open3d returned the header's vertex count (unread points zero) and no triangles, and the
+    point-cloud fallback computed mesh metrics from them; a cut inside the faces gave a partial mesh."""
+    from bench.errors import BenchError
+
+    data = _plane(tmp_path / "a.ply").read_bytes()
+    assert me.check_ply(tmp_path / "a.ply") == {"vertex": 441, "face": 800}
+    for cut, needle in ((len(data) // 4, "truncated PLY"), (len(data) - 5, "only 799 could be read"),
+                        (30, "without end_header")):
+        (tmp_path / "t.ply").write_bytes(data[:cut])
+        with pytest.raises(BenchError, match=needle):
+            me.sample_mesh_file(tmp_path / "t.ply", 100)

@@ -684,7 +684,27 @@ def _wrong_types(w: Work) -> Path:
     return d
 
 
+def _truncated_mesh(w: Work) -> Path:
+    """A finished run whose mesh.ply was cut to a quarter (a copy interrupted mid-file)."""
+    d = _finished(w)
+    data = (d / "mesh.ply").read_bytes()
+    (d / "mesh.ply").write_bytes(data[:len(data) // 4])
+    return d
+
+
+def _eval_json_says(text: str) -> Callable[[Work], None]:
+    def check(w: Work) -> None:
+        import json
+
+        assert any(text in n for n in json.loads((w.tmp / "finished" / "eval.json").read_text())["notes"])
+    return check
+
+
 RECORD_CASES = [
+    Case("eval-truncated-mesh", "finished", lambda w: ["eval", str(_truncated_mesh(w)), "--no-lpips"],
+         "mesh metrics skipped: ", rc=0, after=_eval_json_says("mesh.ply: truncated PLY (")),
+    Case("figure-truncated-mesh", "finished", lambda w: ["figure", "mesh", str(_truncated_mesh(w))],
+         "mesh.ply: truncated PLY (", after=no_figure("finished")),
     Case("report-config-not-text", "text", lambda w: ["report", str(_finished_with("config.yaml", RANDOM)(w))],
          "report.html", rc=0, after=_report_says("config.yaml: config file is not UTF-8 text")),
     Case("report-failures-csv-not-text", "text", lambda w: ["report", str(_finished_with("failures.csv", LATIN1)(w))],

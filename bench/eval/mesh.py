@@ -84,6 +84,47 @@ def frustum_mask(points: np.ndarray, poses_c2w: Sequence[np.ndarray], K: np.ndar
     return seen
 
 
+_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+              "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def check_ply(path: str | Path) -> dict[str, int]:
+    """The element counts a PLY header declares (``{"vertex": N, "face": M}``; {} for a file that is not
+    a PLY: open3d reads other formats). BenchError naming the file when the header is malformed or a
+    binary body is shorter than its header promises (a truncated file: open3d then returns the declared
+    number of points, the unread ones zero, and no triangles)."""
+    path = Path(path)
+    with open(path, "rb") as f:
+        if f.read(4) != b"ply\n":
+            return {}
+        head = f.read(65536)
+    end = head.find(b"end_header\n")
+    if end < 0:
+        raise BenchError(f"{path}: PLY header without end_header (truncated or not a PLY)")
+    fmt, counts, elem = "", {}, None
+    least: int | None = 0
+    try:
+        for line in head[:end].decode("ascii").splitlines():
+            w = line.split()
+            if not w or w[0] in ("comment", "obj_info"):
+                continue
+            if w[0] == "format":
+                fmt = w[1]
+            elif w[0] == "element":
+                elem = w[1]
+                counts[elem] = int(w[2])
+            elif w[0] == "property" and elem is not None and least is not None:  # a list holds at least its count
+                size = _PLY_SIZES.get(w[2] if w[1] == "list" else w[1])
+                least = None if size is None else least + counts[elem] * size  # a type open3d may know: no check
+    except (UnicodeDecodeError, ValueError, IndexError, KeyError):
+        raise BenchError(f"{path}: malformed PLY header") from None
+    body = path.stat().st_size - 4 - end - len(b"end_header\n")
+    if fmt.startswith("binary") and least is not None and body < least:
+        shown = ", ".join(f"{n} {k}" for k, n in counts.items())
+        raise BenchError(f"{path}: truncated PLY ({body} bytes after the header, its {shown} need at least {least})")
+    return counts
+
+
 def sample_mesh_file(path: str | Path, n: int = N_SAMPLES, seed: int = SEED) -> np.ndarray:
     """(n, 3) uniform surface samples of a triangle mesh file; a point-cloud PLY is subsampled instead."""
     import open3d as o3d
@@ -91,7 +132,11 @@ def sample_mesh_file(path: str | Path, n: int = N_SAMPLES, seed: int = SEED) -> 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such mesh")
+    declared = check_ply(path)
     mesh = o3d.io.read_triangle_mesh(str(path))
+    if len(mesh.triangles) < declared.get("face", 0):  # open3d keeps what it read before failing
+        raise BenchError(f"{path}: PLY declares {declared['face']} faces, only {len(mesh.triangles)} could be read "
+                         "(truncated or corrupt)")
     if len(mesh.triangles) > 0:
         o3d.utility.random.seed(int(seed))
         return np.asarray(mesh.sample_points_uniformly(number_of_points=int(n)).points, dtype=np.float64)
