@@ -336,9 +336,12 @@ def read_tum(path: str | Path) -> np.ndarray:
         if len(parts) != 8:
             raise BenchError(f"{path}:{ln}: expected 8 numbers 't tx ty tz qx qy qz qw', got {len(parts)}")
         try:
-            rows.append([float(p) for p in parts])
+            row = [float(p) for p in parts]
         except ValueError:
             raise BenchError(f"{path}:{ln}: not a number in '{s}'") from None
+        if not np.isfinite(row).all():  # the runner writes no pose it does not have (lost frames)
+            raise BenchError(f"{path}:{ln}: not a finite number in '{s}'")
+        rows.append(row)
     return np.asarray(rows, dtype=np.float64).reshape(-1, 8)
 
 

@@ -700,7 +700,19 @@ def _eval_json_says(text: str) -> Callable[[Work], None]:
     return check
 
 
+def _nan_in_trajectory(w: Work) -> Path:
+    """A finished run whose traj_est.tum has a NaN position on its second line."""
+    d = _finished(w)
+    lines = (d / "traj_est.tum").read_text().splitlines()
+    f = lines[1].split()
+    lines[1] = " ".join([f[0], "nan", *f[2:]])
+    (d / "traj_est.tum").write_text("\n".join(lines) + "\n")
+    return d
+
+
 RECORD_CASES = [
+    Case("eval-trajectory-nan", "finished", lambda w: ["eval", str(_nan_in_trajectory(w)), "--no-lpips"],
+         "traj_est.tum:2: not a finite number", rc=0, after=_eval_json_says("ate skipped: ")),
     Case("eval-truncated-mesh", "finished", lambda w: ["eval", str(_truncated_mesh(w)), "--no-lpips"],
          "mesh metrics skipped: ", rc=0, after=_eval_json_says("mesh.ply: truncated PLY (")),
     Case("figure-truncated-mesh", "finished", lambda w: ["figure", "mesh", str(_truncated_mesh(w))],
