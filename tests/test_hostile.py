@@ -711,6 +711,11 @@ def _nan_in_trajectory(w: Work) -> Path:
 
 
 RECORD_CASES = [
+    _flag("stress-max-lost-above-one", lambda w: ["stress", *_run(w)[1:], "--perturb", "color_noise", "--levels", "1",
+                                                  "--max-lost", "2"], "--max-lost must be a fraction in [0, 1], got 2.0",
+          after=no_out),
+    _flag("stress-level-outside-domain", lambda w: ["stress", *_run(w)[1:], "--perturb", "frame_drop", "--levels", "1.5"],
+          "'replay.perturb.level' for frame_drop must be in [0, 1]", after=no_out),
     Case("eval-trajectory-nan", "finished", lambda w: ["eval", str(_nan_in_trajectory(w)), "--no-lpips"],
          "traj_est.tum:2: not a finite number", rc=0, after=_eval_json_says("ate skipped: ")),
     Case("eval-truncated-mesh", "finished", lambda w: ["eval", str(_truncated_mesh(w)), "--no-lpips"],
@@ -795,7 +800,7 @@ class _DryWork(Work):
 
 
 COMMANDS = ("run", "eval", "report", "view", "figure", "table", "metric", "data", "perf", "synth", "sweep", "regress",
-            "vocab", "calibrate")
+            "vocab", "calibrate", "stress")
 
 
 def test_table_covers_every_class_and_command():
