@@ -8,7 +8,9 @@ stopped with an error (e.g. the tracker crashed). The breaking level is the lowe
 breaks. Each level is an ordinary run folder (``<out>/<kind>_<level>``), evaluated by the same
 evaluators; the sweep writes ``stress.json``, ``stress.csv`` and ``stress.png`` next to them. The
 perturbation's seed is fixed for the whole sweep, so a rerun delivers bit-identical input
-(``perturb_digest`` per level).
+(``perturb_digest`` per level). ``out`` is checked before the first level runs: a folder that holds
+something else is refused, and one that holds a stress sweep (its summary or level folders, also of an
+interrupted sweep) is replaced only with ``overwrite``, as ``bench run`` treats a run folder.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from pathlib import Path
 
 from bench import io
 from bench.errors import BenchError
+from bench.runfolder import CONFIG, SUMMARY
 from ngel.config import PerturbConfig, RunConfig
 
 CSV_HEADER = "level,ate_rmse_cm,n_frames,n_delivered,n_lost,lost_fraction,n_rpe_spikes,broken,reason,perturb_digest,run_dir"
@@ -78,10 +81,35 @@ def level_dir(out: Path, kind: str, level: float) -> Path:
     return out / f"{kind}_{level:g}"
 
 
+SUMMARY_FILES = ("stress.json", "stress.csv", "stress.png")
+
+
+def check_out(out: str | Path, overwrite: bool) -> Path:
+    """``out`` as the sweep's folder, checked before any level runs (OutputError, one line): not a
+    path that cannot be a folder; not a non-empty folder holding anything but a stress sweep (its
+    summary files, run folders of its levels); a stress sweep only with ``overwrite``."""
+    out = io.check_out_path(out, folder=True, what="--out")
+    entries = [p for p in out.iterdir() if not p.name.startswith(".")] if out.is_dir() else []
+    if not entries:
+        return out
+
+    def ours(p: Path) -> bool:
+        return p.name in SUMMARY_FILES or (p.is_dir() and any((p / n).exists() for n in (CONFIG, SUMMARY)))
+
+    other = [p.name for p in entries if not ours(p)]
+    if other:
+        raise io.OutputError(f"{out}: non-empty folder that is not a stress sweep's (holds {other[0]}); "
+                             "not writing into it (choose a new or empty --out)")
+    if not overwrite:
+        raise io.OutputError(f"{out}: already holds a stress sweep; pass --overwrite to replace its runs")
+    return out
+
+
 def sweep(cfg: RunConfig, kind: str, levels: list[float], out: Path, seed: int = 0, ate_threshold_cm: float = 10.0,
           max_lost: float = 0.1, resample: bool = True, scene: str = "", quiet: bool = True,
-          log=print) -> StressResult:
-    """Run ``cfg`` once per level with ``PerturbConfig(kind, level, seed)`` appended to its perturbations."""
+          log=print, overwrite: bool = False) -> StressResult:
+    """Run ``cfg`` once per level with ``PerturbConfig(kind, level, seed)`` appended to its perturbations
+    into ``out`` (:func:`check_out`; ``overwrite`` replaces an earlier sweep's level runs there)."""
     from bench.errors import expected_errors
     from bench.runner import run
 
@@ -92,14 +120,14 @@ def sweep(cfg: RunConfig, kind: str, levels: list[float], out: Path, seed: int =
     if not 0 <= max_lost <= 1:
         raise BenchError(f"bench stress: --max-lost must be a fraction in [0, 1], got {max_lost}")
     perturbs = [PerturbConfig(kind, float(lv), seed) for lv in sorted(levels)]  # validates kind and every level first
-    out = Path(out)
+    out = check_out(out, overwrite)
     results: list[LevelResult] = []
     for p in perturbs:
         c = copy.deepcopy(cfg)
         c.replay.perturb = list(c.replay.perturb) + [p]
         d = level_dir(out, kind, p.level)
         try:
-            metrics = run(c, d, quiet=quiet, resample=resample).metrics
+            metrics = run(c, d, quiet=quiet, resample=resample, overwrite=overwrite).metrics
         except expected_errors() as e:
             lr = LevelResult(p.level, None, 0, 0, 0, None, None, True, f"run failed: {e}", "", str(d))
         else:

@@ -710,12 +710,43 @@ def _nan_in_trajectory(w: Work) -> Path:
     return d
 
 
+def _stress(w: Work, out: Path, *extra: str) -> list[str]:
+    """``bench stress`` of the tiny sequence at one colour-noise level into ``out``."""
+    return ["stress", *_run(w)[1:-1], str(out), "--perturb", "color_noise", "--levels", "1", *extra]
+
+
+def _earlier_stress(w: Work) -> None:
+    """A folder holding an earlier stress sweep's summary and one level's run folder."""
+    d = w.tmp / "out"
+    (d / "color_noise_1").mkdir(parents=True)
+    (d / "color_noise_1" / "config.yaml").write_text("name: earlier\n")
+    (d / "stress.json").write_text('{"earlier": true}\n')
+
+
+def _stress_kept(w: Work) -> None:
+    d = w.tmp / "out"
+    assert (d / "stress.json").read_text() == '{"earlier": true}\n', "a refused stress sweep replaced stress.json"
+    assert sorted(p.name for p in d.iterdir()) == ["color_noise_1", "stress.json"]
+
+
+def _no_stress_written(name: str) -> Callable[[Work], None]:
+    def check(w: Work) -> None:
+        d = w.tmp / name
+        assert not (d / "stress.json").exists() and not (d / "color_noise_1").exists(), "stress wrote into a refused folder"
+    return check
+
+
 RECORD_CASES = [
     _flag("stress-max-lost-above-one", lambda w: ["stress", *_run(w)[1:], "--perturb", "color_noise", "--levels", "1",
                                                   "--max-lost", "2"], "--max-lost must be a fraction in [0, 1], got 2.0",
           after=no_out),
     _flag("stress-level-outside-domain", lambda w: ["stress", *_run(w)[1:], "--perturb", "frame_drop", "--levels", "1.5"],
           "'replay.perturb.level' for frame_drop must be in [0, 1]", after=no_out),
+    Case("stress-into-earlier-sweep", "outdir", lambda w: _stress(w, w.tmp / "out"),
+         "already holds a stress sweep; pass --overwrite to replace its runs", setup=_earlier_stress, after=_stress_kept),
+    Case("stress-into-dataset-folder", "outdir", lambda w: _stress(w, w.copy("tum"), "--overwrite"),
+         "non-empty folder that is not a stress sweep's (holds ", after=_no_stress_written("tum")),
+    Case("stress-out-is-file", "outdir", lambda w: _stress(w, _a_file(w)), "--out is an existing file, expected a folder"),
     Case("eval-trajectory-nan", "finished", lambda w: ["eval", str(_nan_in_trajectory(w)), "--no-lpips"],
          "traj_est.tum:2: not a finite number", rc=0, after=_eval_json_says("ate skipped: ")),
     Case("eval-truncated-mesh", "finished", lambda w: ["eval", str(_truncated_mesh(w)), "--no-lpips"],

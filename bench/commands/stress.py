@@ -22,7 +22,7 @@ def cmd_stress(args: argparse.Namespace) -> int:
     out = args.out or REPO / "results" / "stress" / f"{cfg.name.replace('/', '_')}-{cfg.tracker.kind}-{args.perturb}"
     res = sweep(cfg, args.perturb, args.levels, out, seed=args.perturb_seed, ate_threshold_cm=args.ate_threshold,
                 max_lost=args.max_lost, resample=not args.no_resample, scene=args.scene or cfg.name,
-                quiet=args.quiet, log=lambda s: print(s, file=sys.stderr))
+                quiet=args.quiet, log=lambda s: print(s, file=sys.stderr), overwrite=args.overwrite)
     print(json.dumps({"kind": res.kind, "tracker": res.tracker, "seed": res.seed,
                       "breaking_level": res.breaking_level,
                       "levels": {f"{lv.level:g}": lv.ate_rmse_cm for lv in res.levels}}, indent=2))
