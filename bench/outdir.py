@@ -16,6 +16,9 @@
   ``--overwrite`` run keeps them there until it finishes.
 
 Everything stays inside ``OUT``: nothing is written next to it.
+
+``check_collection_folder(out, own_files, what)`` is the check for commands that write several run
+folders and a summary into one folder (``bench sweep``, ``bench stress``), before any of them runs.
 """
 from __future__ import annotations
 
@@ -38,6 +41,27 @@ def _entries(d: Path) -> list[Path]:
 
 def _is_run_folder(d: Path) -> bool:
     return any((d / n).exists() for n in (CONFIG, SUMMARY, CHECKPOINT))
+
+
+def check_collection_folder(out: str | Path, own_files: tuple[str, ...], what: str) -> tuple[Path, bool]:
+    """``(out, holds_earlier)``: ``out`` checked as the folder of a ``what`` (e.g. "stress sweep") that
+    writes ``own_files`` and run folders into it. OutputError (one line) for a path that cannot be a
+    folder and for a non-empty folder holding anything else (it is not ours to write into);
+    ``holds_earlier``: it holds such files or folders already (an earlier, possibly interrupted one).
+    A run folder here is one with a run's files or a sweep cell's ``cell.json`` / ``error.txt``, or an
+    empty folder (a cell killed before it wrote anything)."""
+    out = check_out_path(out, folder=True, what="--out")
+    entries = [p for p in out.iterdir() if not p.name.startswith(".")] if out.is_dir() else []
+
+    def ours(p: Path) -> bool:
+        return p.name in own_files or (p.is_dir() and (_is_run_folder(p) or not any(p.iterdir()) or any(
+            (p / n).exists() for n in ("cell.json", "error.txt"))))
+
+    other = [p.name for p in entries if not ours(p)]
+    if other:
+        raise OutputError(f"{out}: non-empty folder that is not a {what}'s (holds {other[0]}); "
+                          "not writing into it (choose a new or empty --out)")
+    return out, bool(entries)
 
 
 def _lock(out: Path):

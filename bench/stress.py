@@ -21,7 +21,6 @@ from pathlib import Path
 
 from bench import io
 from bench.errors import BenchError
-from bench.runfolder import CONFIG, SUMMARY
 from ngel.config import PerturbConfig, RunConfig
 
 CSV_HEADER = "level,ate_rmse_cm,n_frames,n_delivered,n_lost,lost_fraction,n_rpe_spikes,broken,reason,perturb_digest,run_dir"
@@ -88,19 +87,10 @@ def check_out(out: str | Path, overwrite: bool) -> Path:
     """``out`` as the sweep's folder, checked before any level runs (OutputError, one line): not a
     path that cannot be a folder; not a non-empty folder holding anything but a stress sweep (its
     summary files, run folders of its levels); a stress sweep only with ``overwrite``."""
-    out = io.check_out_path(out, folder=True, what="--out")
-    entries = [p for p in out.iterdir() if not p.name.startswith(".")] if out.is_dir() else []
-    if not entries:
-        return out
+    from bench.outdir import check_collection_folder
 
-    def ours(p: Path) -> bool:
-        return p.name in SUMMARY_FILES or (p.is_dir() and any((p / n).exists() for n in (CONFIG, SUMMARY)))
-
-    other = [p.name for p in entries if not ours(p)]
-    if other:
-        raise io.OutputError(f"{out}: non-empty folder that is not a stress sweep's (holds {other[0]}); "
-                             "not writing into it (choose a new or empty --out)")
-    if not overwrite:
+    out, earlier = check_collection_folder(out, SUMMARY_FILES, "stress sweep")
+    if earlier and not overwrite:
         raise io.OutputError(f"{out}: already holds a stress sweep; pass --overwrite to replace its runs")
     return out
 

@@ -275,13 +275,15 @@ def sweep(cells: list[Cell], out_dir: str | Path, jobs: int = 1, executor: str =
           cores: int | None = None) -> SweepResult:
     """Run every cell not already finished into ``out_dir/<cell.key>``; returns all cells' results
     (``skipped`` = finished by an earlier sweep). Failed cells do not stop the others."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    from bench.outdir import check_collection_folder
+
+    out_dir, _ = check_collection_folder(out_dir, ("sweep.json", "sweep.csv"), "sweep")  # an earlier one resumes
     if jobs < 1:
         raise BenchError(f"--jobs must be >= 1, got {jobs}")
     if executor not in ("local", "ray"):
         raise BenchError(f"unknown executor '{executor}' (local, ray)")
     ray = _import_ray() if executor == "ray" else None  # fail before any work when Ray is missing
+    out_dir.mkdir(parents=True, exist_ok=True)
     summary = _Summary(out_dir, cells, {"executor": executor, "jobs": jobs})
     todo = []
     for c in cells:

@@ -729,10 +729,11 @@ def _stress_kept(w: Work) -> None:
     assert sorted(p.name for p in d.iterdir()) == ["color_noise_1", "stress.json"]
 
 
-def _no_stress_written(name: str) -> Callable[[Work], None]:
+def _not_written_into(name: str, *files: str) -> Callable[[Work], None]:
+    """None of ``files`` (a summary, a level's folder) appeared in the refused folder ``w.tmp/<name>``."""
     def check(w: Work) -> None:
-        d = w.tmp / name
-        assert not (d / "stress.json").exists() and not (d / "color_noise_1").exists(), "stress wrote into a refused folder"
+        made = [f for f in files if (w.tmp / name / f).exists()]
+        assert not made, f"written into a refused folder: {made}"
     return check
 
 
@@ -745,7 +746,9 @@ RECORD_CASES = [
     Case("stress-into-earlier-sweep", "outdir", lambda w: _stress(w, w.tmp / "out"),
          "already holds a stress sweep; pass --overwrite to replace its runs", setup=_earlier_stress, after=_stress_kept),
     Case("stress-into-dataset-folder", "outdir", lambda w: _stress(w, w.copy("tum"), "--overwrite"),
-         "non-empty folder that is not a stress sweep's (holds ", after=_no_stress_written("tum")),
+         "non-empty folder that is not a stress sweep's (holds ", after=_not_written_into("tum", "stress.json", "color_noise_1")),
+    Case("sweep-into-dataset-folder", "outdir", lambda w: ["sweep", "--scenes", "synthetic/tiny", "--out", str(w.copy("tum"))],
+         "non-empty folder that is not a sweep's (holds ", after=_not_written_into("tum", "sweep.json", "sweep.csv")),
     Case("stress-out-is-file", "outdir", lambda w: _stress(w, _a_file(w)), "--out is an existing file, expected a folder"),
     Case("eval-trajectory-nan", "finished", lambda w: ["eval", str(_nan_in_trajectory(w)), "--no-lpips"],
          "traj_est.tum:2: not a finite number", rc=0, after=_eval_json_says("ate skipped: ")),
