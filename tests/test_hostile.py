@@ -273,6 +273,12 @@ def _text_cases() -> list[Case]:
     return cases
 
 
+def _folder(w: Work, name: str) -> str:
+    """A folder named like an image file (``w.tmp/cfg/<name>``)."""
+    (w.tmp / "cfg" / name).mkdir(parents=True)
+    return str(w.tmp / "cfg" / name)
+
+
 def _img(w: Work, name: str) -> str:
     return str(w.base["img"] / name)
 
@@ -295,6 +301,10 @@ METRIC_CASES = [
          lambda w: f"{_img(w, 'junk.png')}: not a readable image"),
     Case("psnr-missing-file", "finished", lambda w: ["metric", "psnr", str(w.tmp / "nope.png"), _img(w, "a.rgb.png")],
          lambda w: f"{w.tmp / 'nope.png'}: no such image"),
+    Case("psnr-folder-named-png", "finished", lambda w: ["metric", "psnr", _folder(w, "x.png"), _img(w, "a.rgb.png")],
+         lambda w: f"{w.tmp / 'cfg' / 'x.png'}: a folder, not an image file"),
+    Case("depth-l1-folder", "finished", lambda w: ["metric", "depth-l1", _folder(w, "x.depth.png"), _img(w, "a.depth.png")],
+         lambda w: f"{w.tmp / 'cfg' / 'x.depth.png'}: a folder, not an image file"),
 ]
 
 

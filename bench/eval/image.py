@@ -80,13 +80,18 @@ def depth_l1_cm(pred_m: np.ndarray, gt_m: np.ndarray) -> float:
 
 
 # ----------------------------------------------------------------------------- readers
+def _require_file(path: Path, what: str = "image") -> None:
+    """FileNotFoundError naming ``path`` unless it is a file (a folder is said to be one)."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: {'a folder, not an image file' if path.is_dir() else f'no such {what}'}")
+
+
 def read_rgb(path: str | Path) -> np.ndarray:
     """8-bit (or 16-bit) colour image -> float64 RGB (H, W, 3) in [0, 1]."""
     import cv2
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such image")
+    _require_file(path)
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise BenchError(f"{path}: not a readable image")
@@ -105,8 +110,7 @@ def read_depth(path: str | Path, depth_scale: float = DEPTH_SCALE) -> np.ndarray
     import cv2
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such depth image")
+    _require_file(path, "depth image")
     if path.suffix == ".npy":
         return np.load(path, allow_pickle=False).astype(np.float64)
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -150,8 +154,7 @@ def compare_files(metric: str, a: str | Path, b: str | Path, depth_scale: float 
     if fn is None:
         raise BenchError(f"unknown metric {metric!r} (choose from {', '.join(METRICS)})")
     for p in (a, b):
-        if not p.is_file():
-            raise FileNotFoundError(f"{p}: no such image")
+        _require_file(p)
     ka, kb = _image_kind(a), _image_kind(b)
     for p, k in ((a, ka), (b, kb)):
         if k != "8-bit colour":
