@@ -382,15 +382,10 @@ def loop_closure_figure(run_dir: str | Path, out: str | Path | None = None, loop
 
 # ----------------------------------------------------------------------------- mesh
 def _read_ply_mesh(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    import open3d as o3d
+    from bench.eval.mesh import read_triangle_mesh
 
-    from bench.eval.mesh import check_ply
-
-    declared = check_ply(path).get("face", 0)
-    m = o3d.io.read_triangle_mesh(str(path))
+    m = read_triangle_mesh(path)
     v, f = np.asarray(m.vertices, np.float64), np.asarray(m.triangles, np.int64)
-    if len(f) < declared:
-        raise BenchError(f"{path}: PLY declares {declared} faces, only {len(f)} could be read (truncated or corrupt)")
     if len(f) == 0:
         raise BenchError(f"{path}: mesh has no triangles")
     c = np.asarray(m.vertex_colors, np.float64) if m.has_vertex_colors() else None

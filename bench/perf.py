@@ -233,7 +233,7 @@ def check_settings(settings: dict, quality: bool = False) -> None:
     """ConfigError naming the key for a ``--set`` setting this checkout's sub-map configs lack or whose
     value is outside its field's domain (:func:`_apply_settings` skips unknown keys silently, for the
     other revision of ``--against``). ``quality``: ``keyframes.*`` is a setting too."""
-    from ngel.config import ConfigError, KeyframePolicyConfig, MapperConfig, build_section
+    from ngel.config import ConfigError, KeyframePolicyConfig, MapperConfig, build_section, set_dotted
 
     sections = {"octree": OctreeConfig, "decoder": DecoderConfig, "train": TrainConfig}
     if quality:
@@ -247,11 +247,7 @@ def check_settings(settings: dict, quality: bool = False) -> None:
             valid = ", ".join([f"{k}.*" for k in sections] + ["mapper.precision", "dataset.*"])
             raise ConfigError(f"unknown bench perf setting '{key}' (valid: {valid})")
         tree: dict = {}
-        node = tree
-        *parents, leaf = name.split(".")
-        for p in parents:
-            node = node.setdefault(p, {})
-        node[leaf] = v
+        set_dotted(tree, name, v)
         build_section(sections[sect], tree, sect)
 
 

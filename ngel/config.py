@@ -629,7 +629,8 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key.strip(), value
 
 
-def _set_dotted(tree: dict, key: str, value: Any) -> None:
+def set_dotted(tree: dict, key: str, value: Any) -> None:
+    """``tree[a][b]... = value`` for ``key`` 'a.b...' (sections created; ConfigError where one is not a mapping)."""
     parts = key.split(".")
     node = tree
     for p in parts[:-1]:
@@ -665,7 +666,7 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     """Build a RunConfig from an optional YAML file plus dotted overrides (CLI)."""
     tree = load_yaml_tree(path) if path else {}
     for k, v in (overrides or {}).items():
-        _set_dotted(tree, k, v)
+        set_dotted(tree, k, v)
     return _check_relations(_build(RunConfig, tree))
 
 

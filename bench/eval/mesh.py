@@ -125,6 +125,19 @@ def check_ply(path: str | Path) -> dict[str, int]:
     return counts
 
 
+def read_triangle_mesh(path: str | Path):
+    """open3d ``TriangleMesh`` of the file at ``path``, after :func:`check_ply`; BenchError naming the file
+    when fewer faces could be read than its PLY header declares (open3d keeps what it read before failing)."""
+    import open3d as o3d
+
+    declared = check_ply(path).get("face", 0)
+    mesh = o3d.io.read_triangle_mesh(str(path))
+    if len(mesh.triangles) < declared:
+        raise BenchError(f"{path}: PLY declares {declared} faces, only {len(mesh.triangles)} could be read "
+                         "(truncated or corrupt)")
+    return mesh
+
+
 def sample_mesh_file(path: str | Path, n: int = N_SAMPLES, seed: int = SEED) -> np.ndarray:
     """(n, 3) uniform surface samples of a triangle mesh file; a point-cloud PLY is subsampled instead."""
     import open3d as o3d
@@ -132,11 +145,7 @@ def sample_mesh_file(path: str | Path, n: int = N_SAMPLES, seed: int = SEED) -> 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such mesh")
-    declared = check_ply(path)
-    mesh = o3d.io.read_triangle_mesh(str(path))
-    if len(mesh.triangles) < declared.get("face", 0):  # open3d keeps what it read before failing
-        raise BenchError(f"{path}: PLY declares {declared['face']} faces, only {len(mesh.triangles)} could be read "
-                         "(truncated or corrupt)")
+    mesh = read_triangle_mesh(path)
     if len(mesh.triangles) > 0:
         o3d.utility.random.seed(int(seed))
         return np.asarray(mesh.sample_points_uniformly(number_of_points=int(n)).points, dtype=np.float64)
